@@ -1,0 +1,5 @@
+import sys
+
+from raess.cli import main
+
+sys.exit(main())

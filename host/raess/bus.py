@@ -1,0 +1,252 @@
+"""The host's bus layer: one function opens any transport, one class speaks the catalogue over it.
+
+``open_bus(spec)`` turns a spec into a python-can Bus:
+
+* ``slcan:/dev/pts/N?baud=500000&bitrate=500000`` -- SLCAN on a serial line or pty (``baud`` is the serial
+  baud rate, ``bitrate`` the CAN bitrate announced with ``S6``; see PROTOCOLS.md);
+* ``socketcan:vcan0`` -- Linux SocketCAN;
+* ``virtual:name`` -- python-can's in-process virtual bus (tests).
+
+:class:`Link` encodes/decodes with cantools from ``protocol/raess.dbc``, stamps and checks E2E per message,
+judges freshness from the sender's clock (:mod:`raess.freshness`) and records every frame, sent or
+received, to the session's candump log.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+import can
+
+from raess import e2e
+from raess.codec import Codec
+from raess.config import Config, load_config
+from raess.freshness import SenderClock
+from raess.protocol import ProtocolError, auth_message, is_authenticated
+from raess.session import Session
+
+# frames that carry their sender's uptime (ms), by message name -> signal
+UPTIME_SIGNALS = {"SafetyState": "UptimeMs", "FwStatus": "UptimeMs", "HostHeartbeat": "HostUptimeMs"}
+
+
+class BusSpecError(ValueError):
+    """A bus spec that cannot be opened; the message says which part is wrong."""
+
+
+def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
+    """``'slcan:/dev/pts/3?baud=500000&bitrate=500000'`` -> ``('slcan', {python-can kwargs})``."""
+    kind, sep, rest = spec.partition(":")
+    if not sep or not rest:
+        raise BusSpecError(
+            f"bus spec {spec!r}: expected KIND:CHANNEL (slcan:/dev/pts/N, socketcan:vcan0, virtual:name)"
+        )
+    parts = urlsplit(rest)
+    query = {k: v[-1] for k, v in parse_qs(parts.query, strict_parsing=False).items()}
+    channel = parts.path if not parts.scheme else rest.split("?", 1)[0]
+
+    def as_int(key: str, default: int) -> int:
+        try:
+            return int(query.pop(key, default))
+        except ValueError:
+            raise BusSpecError(f"bus spec {spec!r}: {key}={query.get(key)!r} is not an integer") from None
+
+    if kind == "slcan":
+        kwargs: dict[str, Any] = {
+            "channel": channel,
+            "tty_baudrate": as_int("baud", 500000),
+            "bitrate": as_int("bitrate", 500000),
+            "sleep_after_open": 0,
+        }
+    elif kind == "socketcan":
+        kwargs = {"channel": channel}
+    elif kind == "virtual":
+        kwargs = {"channel": channel, "receive_own_messages": False}
+    else:
+        raise BusSpecError(f"bus spec {spec!r}: unknown kind {kind!r} (slcan, socketcan, virtual)")
+    if query:
+        raise BusSpecError(f"bus spec {spec!r}: unknown option(s) {sorted(query)}")
+    if not channel:
+        raise BusSpecError(f"bus spec {spec!r}: no channel")
+    return kind, kwargs
+
+
+def open_bus(spec: str) -> can.BusABC:
+    kind, kwargs = parse_spec(spec)
+    try:
+        return can.Bus(interface=kind, **kwargs)
+    except (OSError, can.CanError, ValueError) as exc:
+        raise BusSpecError(f"cannot open {spec!r}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class Received:
+    """A received catalogue frame after its E2E check."""
+
+    name: str
+    frame_id: int
+    signals: dict[str, Any]
+    status: e2e.Status
+    state: e2e.ReceiverState
+    rx_time: float  # host monotonic clock at receipt (not an age!)
+    send_time_s: float | None  # sender's clock at sending, or the conservative bound (freshness module)
+
+    @property
+    def usable(self) -> bool:
+        return self.status is e2e.Status.OK and self.state is e2e.ReceiverState.VALID
+
+
+@dataclass
+class Rejected:
+    """A frame that was not accepted, with the reason (recorded as an event)."""
+
+    frame_id: int
+    data: bytes
+    reason: str
+
+
+class Link:
+    """The catalogue spoken over one python-can Bus, from the point of view of node ``node``."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        cfg: Config | None = None,
+        *,
+        node: str = "HOST",
+        session: Session | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.bus = bus
+        self.cfg = cfg or load_config()
+        self.node = node
+        self.session = session
+        self.clock = clock
+        self.codec = Codec()
+        e = self.cfg["e2e"]
+        self._sm_args = {k: e[k] for k in ("window_size", "min_ok_init", "min_ok_invalid", "max_error_valid")}
+        self._max_delta = e["max_delta_counter"]
+        self._tx_counter: dict[int, int] = {}
+        self._checkers: dict[int, e2e.Checker] = {}
+        self._machines: dict[int, e2e.StateMachine] = {}
+        self._latest: dict[str, Received] = {}
+        self.sender_clock = SenderClock()
+        self.rejected = 0
+        # freshness value for authenticated commands: must only grow (the MAC is a placeholder until
+        # the authentication issue; layout fixed in protocol/README.md)
+        self._freshness = int(time.time() * 1000) & 0xFFFFFFFF
+
+    # ---- sending -------------------------------------------------------------------------------
+    def _next_counter(self, frame_id: int) -> int:
+        c = self._tx_counter.get(frame_id, -1)
+        c = (c + 1) % e2e.COUNTER_MODULUS
+        self._tx_counter[frame_id] = c
+        return c
+
+    def send(self, name: str, signals: Mapping[str, Any] | None = None, **kw: Any) -> can.Message:
+        msg_def = self.codec.message(name)
+        values = {**(signals or {}), **kw}
+        counter = self._next_counter(msg_def.frame_id)
+        data = self.codec.encode(name, values, counter)
+        msg = can.Message(arbitration_id=msg_def.frame_id, data=data, is_extended_id=False, timestamp=time.time())
+        self.bus.send(msg)
+        if self.session:
+            msg.is_rx = False
+            self.session.record_frame(msg)
+        return msg
+
+    def send_command(
+        self, name: str, signals: Mapping[str, Any] | None = None, **kw: Any
+    ) -> tuple[can.Message, can.Message]:
+        """Send an authenticated command: the data frame, then its auth frame (ID + 1)."""
+        msg_def = self.codec.message(name)
+        if not is_authenticated(msg_def):
+            raise ProtocolError(f"{name} is not an authenticated command")
+        data_msg = self.send(name, signals, **kw)
+        self._freshness = (self._freshness + 1) & 0xFFFFFFFF
+        auth = auth_message(msg_def, self.codec.db)
+        auth_msg = self.send(
+            auth.name,
+            DataCounter=data_msg.data[1] & 0x0F,
+            FreshnessLow=self._freshness & 0xFFFF,
+            Mac=self.placeholder_mac(msg_def.frame_id, bytes(data_msg.data), self._freshness),
+        )
+        return data_msg, auth_msg
+
+    @staticmethod
+    def placeholder_mac(data_id: int, payload: bytes, freshness: int) -> int:
+        """Documented placeholder (protocol/README.md): zero until SipHash/AES-CMAC lands."""
+        del data_id, payload, freshness
+        return 0
+
+    # ---- receiving -----------------------------------------------------------------------------
+    def poll(self, timeout: float = 0.0) -> Received | Rejected | None:
+        """Read one frame (waiting up to ``timeout`` s); None when nothing arrived."""
+        msg = self.bus.recv(timeout)
+        if msg is None:
+            return None
+        return self.accept(msg)
+
+    def accept(self, msg: can.Message) -> Received | Rejected:
+        now = self.clock()
+        if self.session:
+            self.session.record_frame(msg)
+        data = bytes(msg.data)
+        try:
+            msg_def = self.codec.message(msg.arbitration_id)
+        except ProtocolError:
+            return self._reject(msg, data, f"unknown ID {msg.arbitration_id:#x}")
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            return self._reject(msg, data, f"{msg_def.name}: not a standard data frame")
+        checker = self._checkers.setdefault(
+            msg_def.frame_id, e2e.Checker(msg_def.frame_id, msg_def.length, self._max_delta)
+        )
+        machine = self._machines.setdefault(msg_def.frame_id, e2e.StateMachine(**self._sm_args))
+        status = checker.check(data)
+        state = machine.feed(status)
+        if status is e2e.Status.ERROR:
+            return self._reject(msg, data, f"{msg_def.name}: E2E error (CRC, counter or length)")
+        _, signals = self.codec.decode(msg_def.frame_id, data)
+        send_time: float | None
+        up_sig = UPTIME_SIGNALS.get(msg_def.name)
+        if up_sig is not None and status is e2e.Status.OK:
+            self.sender_clock.observe(int(signals[up_sig]), now)
+            send_time = int(signals[up_sig]) / 1000.0
+        else:
+            send_time = self.sender_clock.latest_uptime_s
+        rec = Received(msg_def.name, msg_def.frame_id, signals, status, state, now, send_time)
+        if status is e2e.Status.OK:
+            self._latest[msg_def.name] = rec
+        return rec
+
+    def _reject(self, msg: can.Message, data: bytes, reason: str) -> Rejected:
+        self.rejected += 1
+        if self.session:
+            self.session.event("frame_rejected", id=msg.arbitration_id, data=data.hex(), reason=reason)
+        return Rejected(msg.arbitration_id, data, reason)
+
+    def latest(self, name: str) -> Received | None:
+        return self._latest.get(name)
+
+    def state(self, name: str) -> e2e.ReceiverState:
+        m = self._machines.get(self.codec.message(name).frame_id)
+        return m.state if m else e2e.ReceiverState.NODATA
+
+    def age(self, name: str, now: float | None = None) -> float:
+        rec = self._latest.get(name)
+        if rec is None:
+            return float("inf")
+        return self.sender_clock.age(rec.send_time_s, self.clock() if now is None else now)
+
+    def is_fresh(self, name: str, now: float | None = None) -> bool:
+        """Usable data: E2E state VALID and younger (in the sender's clock) than its timeout."""
+        rec = self._latest.get(name)
+        if rec is None or self.state(name) is not e2e.ReceiverState.VALID:
+            return False
+        return self.age(name, now) <= self.cfg.timeout_s(name)
+
+    def close(self) -> None:
+        self.bus.shutdown()

@@ -1,0 +1,110 @@
+"""``raess`` command line: one entry point for the host, the bus tools and the simulators."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+
+from raess import __doc__ as package_doc
+
+
+def _fmt_signals(signals: dict) -> str:
+    return " ".join(f"{k}={v}" for k, v in signals.items() if not k.startswith("E2E_"))
+
+
+def cmd_bus_monitor(args: argparse.Namespace) -> int:
+    from raess.bus import BusSpecError, Link, Received, open_bus
+    from raess.config import load_config
+    from raess.session import Session
+
+    try:
+        bus = open_bus(args.spec)
+    except BusSpecError as exc:
+        print(f"raess bus monitor: {exc}", file=sys.stderr)
+        return 2
+    session = Session.create(args.session_root) if args.record else None
+    link = Link(bus, load_config(args.config), session=session)
+    t_end = time.monotonic() + args.duration if args.duration else None
+    shown = 0
+    try:
+        while (t_end is None or time.monotonic() < t_end) and (not args.count or shown < args.count):
+            r = link.poll(0.1)
+            if r is None:
+                continue
+            shown += 1
+            if isinstance(r, Received):
+                line = f"{r.rx_time:12.3f} {r.frame_id:03X} {r.name:<14} {r.status.value:<13} {_fmt_signals(r.signals)}"
+            else:
+                line = f"{time.monotonic():12.3f} {r.frame_id:03X} {'REJECTED':<14} {r.reason}"
+            print(line, flush=True)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        link.close()
+        if session:
+            session.close()
+            print(f"recorded to {session.dir}", file=sys.stderr)
+    return 0
+
+
+def cmd_bus_replay(args: argparse.Namespace) -> int:
+    from raess.replay import decode_log
+
+    try:
+        for msg, name, signals in decode_log(args.log):
+            body = _fmt_signals(signals) if isinstance(signals, dict) else f"!! {signals}"
+            print(f"{msg.timestamp:17.6f} {msg.arbitration_id:03X} {name:<14} {body}")
+    except (OSError, ValueError) as exc:
+        print(f"raess bus replay: {args.log}: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def cmd_config_check(args: argparse.Namespace) -> int:
+    from raess.config import ConfigError, firmware_parameters, load_config
+
+    try:
+        cfg = load_config(args.path)
+        params = firmware_parameters(cfg)
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    print(f"{cfg.source}: valid; {len(cfg['tissue'])} tissue profiles, {len(params)} firmware parameters")
+    for p in params:
+        print(f"  {p.param_id:2d} {p.name:<20} {p.value:>10} {p.unit:<3} ({p.key})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="raess", description=(package_doc or "").strip())
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    bus = sub.add_parser("bus", help="bus tools").add_subparsers(dest="bus_command", required=True)
+    mon = bus.add_parser("monitor", help="print decoded frames live")
+    mon.add_argument("spec", help="slcan:/dev/pts/N?baud=500000&bitrate=500000 | socketcan:vcan0 | virtual:name")
+    mon.add_argument("--count", type=int, default=0, help="stop after N frames")
+    mon.add_argument("--duration", type=float, default=0.0, help="stop after S seconds")
+    mon.add_argument("--record", action="store_true", help="record to a session directory")
+    mon.add_argument("--session-root", default="sessions")
+    mon.add_argument("--config", default=None)
+    mon.set_defaults(func=cmd_bus_monitor)
+    rep = bus.add_parser("replay", help="decode a recorded bus log")
+    rep.add_argument("log")
+    rep.set_defaults(func=cmd_bus_replay)
+
+    cfg = sub.add_parser("config", help="configuration tools").add_subparsers(dest="config_command", required=True)
+    chk = cfg.add_parser("check", help="validate a configuration file")
+    chk.add_argument("path", nargs="?", default=None)
+    chk.set_defaults(func=cmd_config_check)
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

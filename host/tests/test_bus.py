@@ -1,0 +1,175 @@
+"""raess.bus over python-can's virtual bus: specs, E2E stamping and checking, freshness, recording, replay."""
+
+from __future__ import annotations
+
+import uuid
+from pathlib import Path
+
+import can
+import pytest
+from raess import e2e
+from raess.bus import BusSpecError, Link, Received, Rejected, open_bus, parse_spec
+from raess.replay import decode_log
+from raess.session import Session
+
+
+def test_parse_specs() -> None:
+    kind, kw = parse_spec("slcan:/dev/pts/3?baud=500000&bitrate=500000")
+    assert kind == "slcan" and kw == {
+        "channel": "/dev/pts/3",
+        "tty_baudrate": 500000,
+        "bitrate": 500000,
+        "sleep_after_open": 0,
+    }
+    assert parse_spec("socketcan:vcan0") == ("socketcan", {"channel": "vcan0"})
+    assert parse_spec("virtual:x")[0] == "virtual"
+
+
+@pytest.mark.parametrize(
+    ("spec", "why"),
+    [
+        ("vcan0", "KIND:CHANNEL"),
+        ("pcan:x", "unknown kind"),
+        ("slcan:/dev/x?baud=fast", "baud"),
+        ("slcan:/dev/x?parity=N", "unknown option"),
+    ],
+)
+def test_bad_specs_are_named(spec: str, why: str) -> None:
+    with pytest.raises(BusSpecError, match=why):
+        parse_spec(spec)
+
+
+def test_vanished_device_is_a_clear_error() -> None:
+    with pytest.raises(BusSpecError, match="/dev/nonexistent"):
+        open_bus("slcan:/dev/nonexistent?baud=500000&bitrate=500000")
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@pytest.fixture
+def pair(tmp_path: Path):
+    chan = f"raess-{uuid.uuid4().hex}"
+    clock = FakeClock()
+    fw_bus, host_bus = open_bus(f"virtual:{chan}"), open_bus(f"virtual:{chan}")
+    session = Session(tmp_path / "s")
+    fw = Link(fw_bus, node="FW", clock=clock)
+    host = Link(host_bus, node="HOST", session=session, clock=clock)
+    yield fw, host, clock, session
+    fw.close()
+    host.close()
+    session.close()
+
+
+def recv(link: Link) -> Received | Rejected:
+    r = link.poll(1.0)
+    assert r is not None
+    return r
+
+
+def test_frames_arrive_checked_and_valid_after_min_ok(pair) -> None:
+    fw, host, _, _ = pair
+    for i in range(3):
+        fw.send("SafetyState", State="STOP", Reason="POWER_ON", Latched=1, UptimeMs=10 * i)
+        r = recv(host)
+        assert isinstance(r, Received) and r.status is e2e.Status.OK
+        assert r.signals["State"] == "STOP" and r.signals["Reason"] == "POWER_ON"
+    assert host.state("SafetyState") is e2e.ReceiverState.VALID
+
+
+def test_corrupted_frame_is_rejected_and_recorded(pair) -> None:
+    fw, host, _, session = pair
+    msg = fw.send("Force", Fx=1.0, Fy=0.0, Fz=-2.0, Magnitude=2.24, Zone="NORMAL")
+    bad = bytearray(msg.data)
+    bad[3] ^= 0x10
+    fw.bus.send(can.Message(arbitration_id=msg.arbitration_id, data=bad, is_extended_id=False))
+    assert isinstance(recv(host), Received)
+    r = recv(host)
+    assert isinstance(r, Rejected) and "E2E" in r.reason
+    fw.bus.send(can.Message(arbitration_id=0x7AB, data=bytes(8), is_extended_id=False))
+    r = recv(host)
+    assert isinstance(r, Rejected) and "unknown ID" in r.reason
+    assert host.rejected == 2
+    events = (session.dir / "events.jsonl").read_text().splitlines()
+    assert len(events) == 2 and "frame_rejected" in events[0]
+
+
+def test_freshness_is_judged_from_sender_clock_not_receive_time(pair) -> None:
+    fw, host, clock, _ = pair
+    # the firmware sends SafetyState every 10 ms of its own clock, received promptly
+    for k in range(5):
+        clock.t = 1000.0 + 0.010 * k
+        fw.send("SafetyState", UptimeMs=5000 + 10 * k)
+        recv(host)
+    assert host.is_fresh("SafetyState")
+    # a buffered frame: sent at uptime 5040 but only read 200 ms later -> stale although just received
+    clock.t = 1000.0 + 0.25
+    fw.send("SafetyState", UptimeMs=5050)
+    recv(host)
+    assert host.age("SafetyState") == pytest.approx(0.2, abs=1e-6)
+    assert not host.is_fresh("SafetyState")
+
+
+def test_frames_without_uptime_inherit_the_conservative_bound(pair) -> None:
+    fw, host, clock, _ = pair
+    for k in range(3):
+        clock.t = 1000.0 + 0.010 * k
+        fw.send("SafetyState", UptimeMs=100 + 10 * k)
+        recv(host)
+        fw.send("Force", Fx=0.5)
+        recv(host)
+    assert host.is_fresh("Force")
+    clock.t += 0.080  # no new uptime-bearing frame: Force's age grows with the sender's clock
+    assert not host.is_fresh("Force")
+
+
+def test_silence_means_stale(pair) -> None:
+    _, host, _, _ = pair
+    assert not host.is_fresh("SafetyState")
+    assert host.age("FwStatus") == float("inf")
+
+
+def test_repeated_frame_is_not_new_data(pair) -> None:
+    fw, host, _, _ = pair
+    msg = fw.send("Pedals", LeftPressed=1)
+    recv(host)
+    fw.bus.send(msg)
+    r = recv(host)
+    assert isinstance(r, Received) and r.status is e2e.Status.REPEATED
+
+
+def test_authenticated_command_is_a_data_and_auth_pair(pair) -> None:
+    fw, host, _, _ = pair
+    data, auth = host.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=25)
+    assert auth.arbitration_id == data.arbitration_id + 1
+    r1, r2 = recv(fw), recv(fw)
+    assert isinstance(r1, Received) and r1.signals["PedalDebounceMs"] == 25
+    assert isinstance(r2, Received) and r2.name == "ConfigAuth"
+    assert r2.signals["DataCounter"] == data.data[1] & 0x0F
+    with pytest.raises(ValueError, match="not an authenticated"):
+        host.send_command("HostHeartbeat", HostUptimeMs=1)
+
+
+def test_recorded_log_replays_to_the_same_values(pair) -> None:
+    fw, host, _, session = pair
+    sent = [
+        ("FwStatus", {"FwState": "RUN", "UptimeMs": 1234, "FaultFlags": 0, "RejectedFrames": 2}),
+        ("ImuAccel", {"Ax": 0.5, "Ay": -9.806, "Az": 0.001}),
+        ("Pedals", {"LeftPressed": 1, "LeftPressCount": 3, "LeftStateMs": 420}),
+    ]
+    received = []
+    for name, sig in sent:
+        fw.send(name, sig)
+        received.append(recv(host))
+    host.send("HostHeartbeat", HostState="READY", HostUptimeMs=99)
+    session.close()
+    replayed = list(decode_log(session.dir / "bus.log"))
+    assert [n for _, n, _ in replayed] == ["FwStatus", "ImuAccel", "Pedals", "HostHeartbeat"]
+    for (_, _, sig), rec in zip(replayed, received, strict=False):
+        assert sig == rec.signals
+    assert replayed[3][2]["HostUptimeMs"] == 99
