@@ -23,8 +23,8 @@ test: bootstrap lint vectors-check test-firmware test-python fuzz hil-vcan
 	@echo "make test: all suites passed"
 
 lint: bootstrap
-	$(VENV)/bin/ruff check host sim hil_tests protocol tools conftest.py
-	$(VENV)/bin/ruff format --check host sim hil_tests protocol tools conftest.py
+	$(VENV)/bin/ruff check host sim hil_tests protocol tools firmware/tools conftest.py
+	$(VENV)/bin/ruff format --check host sim hil_tests protocol tools firmware/tools conftest.py
 
 vectors: bootstrap
 	$(PY) protocol/tools/gen_vectors.py

@@ -135,6 +135,7 @@ class Link:
         self._latest: dict[str, Received] = {}
         self.sender_clock = SenderClock()
         self.rejected = 0
+        self._closed = False
         # freshness value for authenticated commands: must only grow (the MAC is a placeholder until
         # the authentication issue; layout fixed in protocol/README.md)
         self._freshness = int(time.time() * 1000) & 0xFFFFFFFF
@@ -249,4 +250,7 @@ class Link:
         return self.age(name, now) <= self.cfg.timeout_s(name)
 
     def close(self) -> None:
-        self.bus.shutdown()
+        """Shut the bus down; calling it again does nothing."""
+        if not self._closed:
+            self._closed = True
+            self.bus.shutdown()

@@ -77,6 +77,12 @@ def cmd_config_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run_or(args: argparse.Namespace) -> int:
+    from raess.runner import run_or
+
+    return run_or(args.duration, args.session_root)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="raess", description=(package_doc or "").strip())
     sub = ap.add_subparsers(dest="command", required=True)
@@ -93,6 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     rep = bus.add_parser("replay", help="decode a recorded bus log")
     rep.add_argument("log")
     rep.set_defaults(func=cmd_bus_replay)
+
+    run = sub.add_parser("run-or", help="start the simulated operating room and watch it (make run)")
+    run.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C on a terminal)")
+    run.add_argument("--session-root", default="sessions")
+    run.set_defaults(func=cmd_run_or)
 
     cfg = sub.add_parser("config", help="configuration tools").add_subparsers(dest="config_command", required=True)
     chk = cfg.add_parser("check", help="validate a configuration file")

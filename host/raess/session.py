@@ -37,6 +37,9 @@ class Session:
         self._events.write(json.dumps(rec, default=str) + "\n")
 
     def close(self) -> None:
+        """Flush and close the logs; calling it again does nothing."""
+        if self._events.closed:
+            return
         self._bus_writer.stop()
         for f in (self._bus_file, self._events):
             if not f.closed:

@@ -1,0 +1,147 @@
+# raess firmware: native (Linux process), avr (ATmega328P), C unit tests, fuzzing.
+# All output under build/; generated code (cantools C, raess_config.h, test vectors) in build/gen/.
+SHELL := /bin/bash
+PY ?= ../.venv/bin/python
+FUZZ_SECONDS ?= 60
+VECTORS ?= ../protocol/vectors
+DBC := ../protocol/raess.dbc
+TOML := ../config/raess.toml
+
+B := build
+GEN := $(B)/gen
+# this checkout's host package, whatever the venv's editable install points at
+PYENV := PYTHONPATH=$(abspath ../host)$${PYTHONPATH:+:$$PYTHONPATH}
+
+WARN := -std=c11 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion
+INC := -Isrc -Ihal -I$(GEN)
+APP_SRC := $(wildcard src/*.c)
+NATIVE_SRC := $(wildcard hal/native/*.c)
+AVR_SRC := $(wildcard hal/avr/*.c)
+TEST_SRC := $(wildcard tests/*.c)
+
+CC ?= cc
+NATIVE_CFLAGS := $(WARN) -O2 -g $(INC) -MMD -MP
+# the application must not use floating point (the AVR cannot afford it): on x86 this makes any
+# float operation in src/ a compile error. cantools' own encode/decode helpers are compiled apart.
+NOFLOAT := -mgeneral-regs-only
+SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
+
+AVR_CC := avr-gcc
+AVR_MCU := atmega328p
+AVR_CFLAGS := $(WARN) -mmcu=$(AVR_MCU) -DF_CPU=16000000UL -Os -ffunction-sections -fdata-sections \
+              -Isrc -Ihal -I$(GEN)/avr -I$(GEN) -MMD -MP
+AVR_LDFLAGS := -mmcu=$(AVR_MCU) -Wl,--gc-sections
+
+FUZZ_CC := clang
+FUZZ_CFLAGS := $(WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(INC) \
+               -Itests
+
+.PHONY: all native avr test fuzz gen clean
+all: native
+
+# ---- generated code -------------------------------------------------------------------------
+GEN_C := $(GEN)/raess.c $(GEN)/raess.h
+GEN_AVR_C := $(GEN)/avr/raess.c $(GEN)/avr/raess.h
+CONFIG_H := $(GEN)/raess_config.h
+VECTORS_C := $(GEN)/raess_vectors.c
+
+gen: $(GEN_C) $(GEN_AVR_C) $(CONFIG_H)
+
+$(GEN)/raess.h: $(GEN)/raess.c
+$(GEN)/raess.c: $(DBC)
+	@mkdir -p $(GEN)
+	$(PY) -m cantools generate_c_source --use-round --database-name raess -o $(GEN) $(DBC)
+
+$(GEN)/avr/raess.h: $(GEN)/avr/raess.c
+$(GEN)/avr/raess.c: $(DBC)
+	@mkdir -p $(GEN)/avr
+	$(PY) -m cantools generate_c_source --use-round --no-floating-point-numbers \
+	  --database-name raess -o $(GEN)/avr $(DBC)
+
+$(CONFIG_H): $(TOML) $(DBC) tools/gen_config_header.py $(wildcard ../host/raess/config.py ../config/*.json)
+	$(PYENV) $(PY) tools/gen_config_header.py --config $(TOML) --dbc $(DBC) -o $@
+
+$(VECTORS_C): tools/gen_vectors_c.py $(DBC) $(wildcard $(VECTORS)/*.json)
+	@test -d $(VECTORS) || { echo "firmware: no test vectors in $(VECTORS) (protocol/tools/gen_vectors.py writes them)"; exit 1; }
+	$(PYENV) $(PY) tools/gen_vectors_c.py --vectors $(VECTORS) --dbc $(DBC) -o $@
+
+# ---- native ---------------------------------------------------------------------------------
+NB := $(B)/native
+NATIVE_OBJ := $(patsubst %.c,$(NB)/%.o,$(APP_SRC) $(NATIVE_SRC)) $(NB)/gen/raess.o
+
+native: $(NB)/raess-fw
+$(NB)/raess-fw: $(NATIVE_OBJ)
+	$(CC) -o $@ $^ -lm
+$(NB)/src/%.o: src/%.c $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) $(NOFLOAT) -c -o $@ $<
+$(NB)/hal/%.o: hal/%.c $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -c -o $@ $<
+$(NB)/gen/raess.o: $(GEN)/raess.c
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -c -o $@ $<
+
+# ---- avr ------------------------------------------------------------------------------------
+AB := $(B)/avr
+AVR_OBJ := $(patsubst %.c,$(AB)/%.o,$(APP_SRC) $(AVR_SRC)) $(AB)/gen/raess.o
+
+avr: $(AB)/raess-fw.hex
+	@avr-size -C --mcu=$(AVR_MCU) $(AB)/raess-fw.elf | grep -E 'Program|Data'
+$(AB)/raess-fw.hex: $(AB)/raess-fw.elf
+	avr-objcopy -O ihex -R .eeprom $< $@
+$(AB)/raess-fw.elf: $(AVR_OBJ)
+	$(AVR_CC) $(AVR_LDFLAGS) -o $@ $^
+	@if avr-nm $@ | grep -qE ' (__addsf3|__mulsf3|__divsf3|__fixsfsi|__floatsisf)$$'; then \
+	  echo "firmware: floating point found in the AVR image"; exit 1; fi
+$(AB)/src/%.o $(AB)/hal/%.o: $(GEN_AVR_C) $(CONFIG_H)
+$(AB)/%.o: %.c $(GEN_AVR_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(AVR_CC) $(AVR_CFLAGS) -c -o $@ $<
+$(AB)/gen/raess.o: $(GEN)/avr/raess.c
+	@mkdir -p $(@D)
+	$(AVR_CC) $(AVR_CFLAGS) -c -o $@ $<
+
+# ---- unit tests (ASan + UBSan) --------------------------------------------------------------
+TB := $(B)/test
+TEST_OBJ := $(patsubst %.c,$(TB)/%.o,$(APP_SRC) $(TEST_SRC)) $(TB)/gen/raess.o $(TB)/gen/raess_vectors.o
+
+test: $(TB)/raess-tests
+	$(PYENV) $(PY) tools/check_config_header.py --config $(TOML) --header $(CONFIG_H)
+	$(TB)/raess-tests
+$(TB)/raess-tests: $(TEST_OBJ)
+	$(CC) $(SAN) -o $@ $^ -lm
+$(TB)/%.o: %.c $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) $(SAN) -O1 -Itests -c -o $@ $<
+$(TB)/gen/%.o: $(GEN)/%.c $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) $(SAN) -O1 -Itests -c -o $@ $<
+
+# ---- fuzzing --------------------------------------------------------------------------------
+FB := $(B)/fuzz
+FUZZ_TARGETS := $(patsubst fuzz/fuzz_%.c,%,$(wildcard fuzz/fuzz_*.c))
+FUZZ_LIB := $(APP_SRC) tests/hal_fake.c $(GEN)/raess.c
+
+fuzz: $(addprefix $(FB)/fuzz_,$(FUZZ_TARGETS)) $(FB)/accept_rate
+	@set -e; for t in $(FUZZ_TARGETS); do \
+	  rm -rf $(FB)/corpus/$$t; mkdir -p $(FB)/corpus/$$t $(FB)/artifacts/$$t; \
+	  cp fuzz/corpus/$$t/* $(FB)/corpus/$$t/ 2>/dev/null || true; \
+	  echo "== fuzz $$t for $(FUZZ_SECONDS) s"; \
+	  $(FB)/fuzz_$$t -max_total_time=$(FUZZ_SECONDS) -print_final_stats=1 \
+	    -artifact_prefix=$(FB)/artifacts/$$t/ $(FB)/corpus/$$t > $(FB)/$$t.log 2>&1 \
+	    || { tail -40 $(FB)/$$t.log; echo "fuzz $$t: FAILED (crash input in $(FB)/artifacts/$$t/)"; exit 1; }; \
+	  grep -E '^(Done|stat::number_of_executed_units|stat::new_units_added)' $(FB)/$$t.log || true; \
+	  $(FB)/accept_rate; \
+	done
+$(FB)/fuzz_%: fuzz/fuzz_%.c $(FUZZ_LIB) $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(FUZZ_CFLAGS) -o $@ $< $(FUZZ_LIB) -lm
+$(FB)/accept_rate: fuzz/accept_rate.c $(FUZZ_LIB) $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(FUZZ_CC) $(WARN) -O2 $(INC) -Itests -o $@ $< $(FUZZ_LIB) -lm
+
+clean:
+	rm -rf $(B)
+
+-include $(shell find $(B) -name '*.d' 2>/dev/null)

@@ -1,0 +1,153 @@
+#include "hal_fake.h"
+
+#include <string.h>
+
+static uint32_t g_ms;
+static uint8_t g_rx[4096];
+static size_t g_rx_len;
+static size_t g_rx_pos;
+static char g_tx[16384];
+static size_t g_tx_len;
+static int g_blocked;
+static uint16_t g_pins = 0xFFFFu;
+
+void fake_reset(void)
+{
+    g_ms = 0;
+    g_rx_len = g_rx_pos = 0;
+    g_tx_len = 0;
+    g_tx[0] = 0;
+    g_blocked = 0;
+    g_pins = 0xFFFFu;
+}
+
+void fake_set_millis(uint32_t ms)
+{
+    g_ms = ms;
+}
+
+void fake_rx(const void *buf, size_t n)
+{
+    if (g_rx_pos == g_rx_len) {
+        g_rx_pos = g_rx_len = 0;
+    }
+    if (n > sizeof(g_rx) - g_rx_len) {
+        n = sizeof(g_rx) - g_rx_len;
+    }
+    memcpy(g_rx + g_rx_len, buf, n);
+    g_rx_len += n;
+}
+
+const char *fake_tx(void)
+{
+    return g_tx;
+}
+
+size_t fake_tx_len(void)
+{
+    return g_tx_len;
+}
+
+void fake_tx_clear(void)
+{
+    g_tx_len = 0;
+    g_tx[0] = 0;
+}
+
+void fake_tx_block(int blocked)
+{
+    g_blocked = blocked;
+}
+
+uint8_t fake_pin(uint8_t pin)
+{
+    return (uint8_t)((g_pins >> pin) & 1u);
+}
+
+uint32_t hal_millis(void)
+{
+    return g_ms;
+}
+
+uint16_t hal_adc_read(uint8_t ch)
+{
+    (void)ch;
+    return 512;
+}
+
+void hal_pin_mode(uint8_t pin, uint8_t mode)
+{
+    (void)pin;
+    (void)mode;
+}
+
+uint8_t hal_pin_read(uint8_t pin)
+{
+    return pin < 16 ? fake_pin(pin) : 0;
+}
+
+void hal_pin_write(uint8_t pin, uint8_t level)
+{
+    if (pin < 16) {
+        g_pins = level ? (uint16_t)(g_pins | (1u << pin)) : (uint16_t)(g_pins & ~(1u << pin));
+    }
+}
+
+int hal_i2c_read(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n)
+{
+    (void)addr;
+    (void)reg;
+    memset(buf, 0, n);
+    return 0;
+}
+
+int hal_i2c_write(uint8_t addr, uint8_t reg, const uint8_t *buf, uint8_t n)
+{
+    (void)addr;
+    (void)reg;
+    (void)buf;
+    (void)n;
+    return 0;
+}
+
+uint16_t hal_serial_read(uint8_t *buf, uint16_t max)
+{
+    size_t n = g_rx_len - g_rx_pos;
+    if (n > max) {
+        n = max;
+    }
+    memcpy(buf, g_rx + g_rx_pos, n);
+    g_rx_pos += n;
+    return (uint16_t)n;
+}
+
+bool hal_serial_write(const uint8_t *buf, uint16_t n)
+{
+    if (g_blocked) {
+        return false;
+    }
+    if (g_tx_len + n + 1 > sizeof(g_tx)) {
+        g_tx_len = 0; /* tests look at recent output only; keep memory bounded */
+    }
+    memcpy(g_tx + g_tx_len, buf, n);
+    g_tx_len += n;
+    g_tx[g_tx_len] = 0;
+    return true;
+}
+
+bool hal_can_read(hal_frame_t *f)
+{
+    (void)f;
+    return false;
+}
+
+bool hal_can_write(const hal_frame_t *f)
+{
+    (void)f;
+    return false;
+}
+
+uint8_t hal_faults(void)
+{
+    return 0;
+}

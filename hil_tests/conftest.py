@@ -1,0 +1,83 @@
+"""Fixtures for the end-to-end suites: the real native firmware binary and the host's bus layer."""
+
+from __future__ import annotations
+
+import os
+import socket
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from raess.bus import Link, Received, open_bus
+from raess.config import load_config
+from raess.firmware import FirmwareProcess
+from raess.session import Session
+
+CI = os.environ.get("CI") == "true"
+
+
+def have_vcan(iface: str = "vcan0") -> str | None:
+    """None if ``iface`` is usable, else why not."""
+    try:
+        s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
+    except OSError as exc:
+        return f"no AF_CAN in this kernel ({exc}); run through tools/vm/with-vcan.sh (make hil-vcan)"
+    try:
+        s.bind((iface,))
+    except OSError as exc:
+        return f"{iface} not available ({exc})"
+    finally:
+        s.close()
+    return None
+
+
+def require_vcan() -> None:
+    why = have_vcan()
+    if why:
+        if CI:
+            pytest.fail(f"CI=true: {why}")
+        pytest.skip(why)
+
+
+@pytest.fixture(params=["pty", pytest.param("vcan", marks=pytest.mark.vcan)])
+def transport(request: pytest.FixtureRequest) -> str:
+    if request.param == "vcan":
+        require_vcan()
+    return request.param
+
+
+@pytest.fixture
+def fw_link(transport: str, tmp_path: Path) -> Iterator[tuple[FirmwareProcess, Link, Session]]:
+    """The firmware on ``transport`` and the host's Link to it, recording to a session in tmp_path."""
+    cfg = load_config()
+    if transport == "pty":
+        fw = FirmwareProcess(tmp_path)
+        spec = fw.spec(cfg["bus"]["serial_baud"], cfg["bus"]["can_bitrate"])
+    else:
+        fw = FirmwareProcess(tmp_path, pty=False, can="vcan0")
+        spec = "socketcan:vcan0"
+    session = Session(tmp_path / "session")
+    link = Link(open_bus(spec), cfg, session=session)
+    try:
+        yield fw, link, session
+    finally:
+        link.close()
+        session.close()
+        fw.stop()
+
+
+def wait_for(link: Link, pred: Callable[[Received], bool], timeout: float, heartbeat: bool = True) -> Received:
+    """Poll until a received frame satisfies ``pred``, sending the host heartbeat at 50 Hz meanwhile."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    next_hb = 0.0
+    while time.monotonic() < deadline:
+        now = time.monotonic()
+        if heartbeat and now >= next_hb:
+            link.send("HostHeartbeat", HostState="READY", HostUptimeMs=int(now * 1000) & 0xFFFFFFFF)
+            next_hb = now + 0.02
+        r = link.poll(0.005)
+        if isinstance(r, Received) and pred(r):
+            return r
+    raise AssertionError(f"no matching frame within {timeout} s")
