@@ -83,6 +83,12 @@ def cmd_run_or(args: argparse.Namespace) -> int:
     return run_or(args.duration, args.session_root)
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from raess.bench import main as bench_main
+
+    return bench_main(args.names)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="raess", description=(package_doc or "").strip())
     sub = ap.add_subparsers(dest="command", required=True)
@@ -104,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C on a terminal)")
     run.add_argument("--session-root", default="sessions")
     run.set_defaults(func=cmd_run_or)
+
+    bench = sub.add_parser("bench", help="benchmarks with ratios against baselines (make bench)")
+    bench.add_argument("names", nargs="*", help="which benchmarks (default: all)")
+    bench.set_defaults(func=cmd_bench)
 
     cfg = sub.add_parser("config", help="configuration tools").add_subparsers(dest="config_command", required=True)
     chk = cfg.add_parser("check", help="validate a configuration file")

@@ -1,0 +1,101 @@
+"""``raess bench`` (``make bench``): benchmarks, each printed as a ratio against a named baseline measured
+in the same run. Benchmarks measure; tests assert behaviour (developers' guide).
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+
+def _per_call(fn: Callable[[], object], min_time: float = 0.3) -> float:
+    """Seconds per call (best of 5 runs of at least ``min_time``)."""
+    n = 1
+    while True:
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        dt = time.perf_counter() - t0
+        if dt >= min_time / 5:
+            break
+        n *= 2
+    best = dt / n
+    for _ in range(4):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / n)
+    return best
+
+
+def bench_e2e() -> list[str]:
+    from e2e.p11 import E2E_P11_DATAID_BOTH, e2e_p11_protect
+
+    from raess import e2e
+
+    buf = bytearray(range(8))
+    ours = _per_call(lambda: e2e.protect(buf, 0x40, 3))
+    ref = _per_call(lambda: e2e_p11_protect(buf, 0x40, data_id_mode=E2E_P11_DATAID_BOTH, increment_counter=False))
+    return [f"e2e protect: raess.e2e {ours * 1e6:.2f} us vs autosar-e2e (C) {ref * 1e6:.2f} us: ratio {ours / ref:.1f}"]
+
+
+def bench_codec() -> list[str]:
+    from raess.codec import Codec
+
+    codec = Codec()
+    msg = codec.message("Force")
+    values = {"Zone": 1, "Fx": 1.0, "Fy": -2.0, "Fz": 0.5, "Magnitude": 2.3}
+    ours = _per_call(lambda: codec.encode("Force", values, 3))
+    raw = {**values, "E2E_Crc": 0, "E2E_Counter": 0}
+    ref = _per_call(lambda: msg.encode(raw, strict=True))
+    return [
+        f"codec encode (checked + E2E): {ours * 1e6:.1f} us vs cantools encode {ref * 1e6:.1f} us: "
+        f"ratio {ours / ref:.2f}"
+    ]
+
+
+def bench_config_rtt(rounds: int = 50) -> list[str]:
+    """Round trip host -> firmware -> host over the SLCAN pty: ConfigCmd pair to CmdAck."""
+    from raess.bus import Link, Received, open_bus
+    from raess.firmware import FirmwareProcess
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fw = FirmwareProcess(Path(tmp))
+        link = Link(open_bus(fw.spec()))
+        rtts = []
+        try:
+            for _ in range(rounds):
+                t0 = time.perf_counter()
+                data, _ = link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=20)
+                while time.perf_counter() - t0 < 1.0:
+                    r = link.poll(0.001)
+                    if (
+                        isinstance(r, Received)
+                        and r.name == "CmdAck"
+                        and r.signals["AckedCounter"] == data.data[1] & 15
+                    ):
+                        rtts.append(time.perf_counter() - t0)
+                        break
+            period = 1e-3  # the firmware's tick: the floor any reply waits for
+        finally:
+            link.close()
+            fw.stop()
+    q = statistics.quantiles(rtts, n=100)
+    return [
+        f"config round trip over the pty ({len(rtts)}/{rounds}): p50 {q[49] * 1e3:.2f} ms, p99 {q[98] * 1e3:.2f} ms; "
+        f"ratio p50 / firmware tick (1 ms): {q[49] / period:.1f}"
+    ]
+
+
+BENCHES: dict[str, Callable[[], list[str]]] = {"e2e": bench_e2e, "codec": bench_codec, "config-rtt": bench_config_rtt}
+
+
+def main(names: list[str] | None = None) -> int:
+    for name in names or list(BENCHES):
+        print(f"== {name}", flush=True)
+        for line in BENCHES[name]():
+            print(f"   {line}", flush=True)
+    return 0
