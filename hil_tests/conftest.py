@@ -56,14 +56,16 @@ def fw_link(transport: str, tmp_path: Path) -> Iterator[tuple[FirmwareProcess, L
     else:
         fw = FirmwareProcess(tmp_path, pty=False, can="vcan0")
         spec = "socketcan:vcan0"
-    session = Session(tmp_path / "session")
-    link = Link(open_bus(spec), cfg, session=session)
     try:
-        yield fw, link, session
+        session = Session(tmp_path / "session")
+        link = Link(open_bus(spec), cfg, session=session)
+        try:
+            yield fw, link, session
+        finally:
+            link.close()
+            session.close()
     finally:
-        link.close()
-        session.close()
-        fw.stop()
+        fw.stop()  # whatever failed above, never leave a firmware process behind
 
 
 def wait_for(link: Link, pred: Callable[[Received], bool], timeout: float, heartbeat: bool = True) -> Received:
