@@ -42,7 +42,7 @@ test-firmware: bootstrap
 	$(MAKE) -C firmware test avr PY=$(CURDIR)/$(PY)
 
 test-python: bootstrap firmware-native
-	$(PY) -m pytest host/tests sim/tests protocol/tests firmware/tests/py hil_tests -m "not vcan"
+	$(PY) -m pytest host/tests sim/tests protocol/tests $(wildcard firmware/tests/py) hil_tests -m "not vcan"
 
 fuzz: bootstrap
 	$(MAKE) -C firmware fuzz FUZZ_SECONDS=$(FUZZ_SECONDS) PY=$(CURDIR)/$(PY)
