@@ -89,6 +89,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return bench_main(args.names)
 
 
+# simulators: (subcommand, module with add_arguments(parser) and run(args) -> int, help)
+SIMULATORS = [
+    ("ndi", "raess_sim.ndi.cli", "NDI tracker over the Combined API (Polaris Vicra on a pty, Vega over TCP)"),
+]
+
+
+def _sim_module(name: str):
+    import importlib
+
+    return importlib.import_module(name)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="raess", description=(package_doc or "").strip())
     sub = ap.add_subparsers(dest="command", required=True)
@@ -110,6 +122,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--duration", type=float, default=None, help="seconds (default: until Ctrl-C on a terminal)")
     run.add_argument("--session-root", default="sessions")
     run.set_defaults(func=cmd_run_or)
+
+    sim = sub.add_parser("sim", help="the simulated operating room").add_subparsers(dest="sim_command", required=True)
+    for name, module, text in SIMULATORS:
+        sp = sim.add_parser(name, help=text)
+        _sim_module(module).add_arguments(sp)
+        sp.set_defaults(func=_sim_module(module).run)
 
     bench = sub.add_parser("bench", help="benchmarks with ratios against baselines (make bench)")
     bench.add_argument("names", nargs="*", help="which benchmarks (default: all)")

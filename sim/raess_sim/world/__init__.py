@@ -1,0 +1,1 @@
+"""The simulated operating room's world: surgeon hand, nasal phantom, tissue force, IMU, pedals."""
