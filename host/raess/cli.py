@@ -91,6 +91,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 # simulators: (subcommand, module with add_arguments(parser) and run(args) -> int, help)
 SIMULATORS = [
+    ("all", "raess_sim.world.cli", "the whole simulated OR: world, UR5, NDI tracker, sim-I/O, firmware"),
+    ("ur5", "raess_sim.ur5.cli", "UR5 over RTDE, dashboard and script ports"),
     ("ndi", "raess_sim.ndi.cli", "NDI tracker over the Combined API (Polaris Vicra on a pty, Vega over TCP)"),
 ]
 

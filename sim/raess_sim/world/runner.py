@@ -1,0 +1,202 @@
+"""``raess sim all``: the simulated operating room in one world process.
+
+Starts the UR5 simulator (RTDE, dashboard, script ports on a loopback address), the NDI tracker (a pty
+for the Vicra, TCP for the Vega), the sim-I/O socket and the firmware (native binary; it connects to the
+world and speaks SLCAN on its own pty, or SocketCAN), then runs the world at 1 kHz: hand, tissue force,
+IMU and pedals into the firmware, its run permit into the UR5's safeguard input. ``endpoints.json`` in the
+run directory says where everything is. Stops everything it started on SIGTERM / SIGINT / ``shutdown``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from raess.config import load_config
+from raess.firmware import FirmwareProcess
+
+from raess_sim.ndi.device import NDISim
+from raess_sim.ndi.transport import PtyTransport, TcpTransport
+from raess_sim.simio import SimIoServer
+from raess_sim.ur5 import HOME_Q, UR5Kinematics, UR5Sim
+from raess_sim.world.control import ControlServer
+from raess_sim.world.phantom import NasalPhantom
+from raess_sim.world.scene import Scene
+from raess_sim.world.world import World, WorldOptions
+
+ENDOSCOPE_LENGTH_M = 0.20  # flange to scope tip: the UR5's TCP offset
+
+
+@dataclass
+class WorldConfig:
+    run_dir: Path
+    robot_host: str = "127.0.0.2"
+    controller: str = "3.15"
+    tracker: str = "vicra"
+    tracker_tcp_port: int = 8765
+    firmware_bus: str = "pty"  # "pty" or "can:IFACE"
+    lockstep: bool = False
+    scenario: str = "idle"
+    duration: float | None = None
+    config_path: str | None = None
+
+
+class WorldProcess:
+    def __init__(self, wc: WorldConfig) -> None:
+        self.wc = wc
+        self.cfg = load_config(wc.config_path)
+        self.run_dir = wc.run_dir
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._stop = threading.Event()
+        self._started: list[Any] = []
+        self.fw: FirmwareProcess | None = None
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def start(self) -> dict[str, Any]:
+        cfg, wc = self.cfg, self.wc
+        kin = UR5Kinematics((0, 0, ENDOSCOPE_LENGTH_M, 0, 0, 0))
+        home_tip_mm = np.asarray(kin.fk(HOME_Q))[:3] * 1000.0
+        scene = Scene(nostril_mm=home_tip_mm + np.array([0.0, 0.0, -30.0]))
+        phantom = NasalPhantom(centre_mm=tuple(scene.nostril_mm), axis=tuple(scene.nasal_axis))
+        profile = cfg.profile(cfg.default_profile_index)
+        self.world = World(
+            scene,
+            phantom,
+            WorldOptions(
+                scenario=wc.scenario,
+                eps_high_n=profile["eps_high_n"],
+                adc_full_scale_n=cfg["firmware"]["force"]["adc_full_scale_n"],
+            ),
+            record_dir=self.run_dir,
+        )
+        self.ur5 = UR5Sim(
+            wc.robot_host,
+            wc.controller,
+            record_dir=self.run_dir / "robot",
+            tcp_offset=(0, 0, ENDOSCOPE_LENGTH_M, 0, 0, 0),
+            permit_timeout_s=0.05,
+        )
+        self.ur5.start(threaded=True)
+        self._started.append(self.ur5)
+        ndi = NDISim(
+            pose_source=self.world.pose_source,
+            model=wc.tracker,
+            noise_rms_mm=cfg["tracker"]["noise_rms_mm"],
+            rate_hz=cfg["tracker"]["pose_rate_hz"],
+        )
+        if wc.tracker == "vega":
+            self.tracker = TcpTransport(ndi, wc.robot_host, wc.tracker_tcp_port).start()
+            tracker_ep: dict[str, Any] = {"model": "vega", "tcp": f"{wc.robot_host}:{self.tracker.address[1]}"}
+        else:
+            self.tracker = PtyTransport(ndi, self.run_dir / "ndi.pty").start()
+            tracker_ep = {"model": "vicra", "pty": self.tracker.slave_name, "link": str(self.run_dir / "ndi.pty")}
+        self._started.append(self.tracker)
+        self.simio = SimIoServer(
+            str(self.run_dir / "sim-io.sock"), permit_timeout_s=cfg["sim_io"]["permit_timeout_ms"] / 1000
+        )
+        can = wc.firmware_bus.removeprefix("can:") if wc.firmware_bus.startswith("can:") else None
+        self.fw = FirmwareProcess(self.run_dir, pty=can is None, can=can, sim_io=self.simio.path, lockstep=wc.lockstep)
+        self.simio.accept(5.0)
+        self.control = ControlServer(str(self.run_dir / "control.sock"), self._handlers())
+        baud, bitrate = cfg["bus"]["serial_baud"], cfg["bus"]["can_bitrate"]
+        endpoints = {
+            "world_pid": os.getpid(),
+            "run_dir": str(self.run_dir),
+            "robot": {"host": wc.robot_host, "controller": wc.controller, "rtde": 30004, "dashboard": 29999,
+                      "script": 30003, "record": str(self.run_dir / "robot")},
+            "tracker": tracker_ep,
+            "firmware": {"pid": self.fw.proc.pid, "bus": self.fw.spec(baud, bitrate) if can is None
+                         else f"socketcan:{can}", "lockstep": wc.lockstep},
+            "sim_io": self.simio.path,
+            "control": self.control.path,
+            "ground_truth": str(self.run_dir / "world.csv"),
+        }  # fmt: skip
+        tmp = self.run_dir / ".endpoints.json.tmp"
+        tmp.write_text(json.dumps(endpoints, indent=1))
+        os.replace(tmp, self.run_dir / "endpoints.json")
+        self.world.event("world_started", endpoints=endpoints)
+        return endpoints
+
+    def _handlers(self) -> dict[str, Any]:
+        w = self.world
+        return {
+            "status": lambda r: {**w.status(), "safety_status_bits": self.ur5.safety_status_bits,
+                                 "firmware_alive": bool(self.fw and self.fw.alive)},
+            "pedal": lambda r: w.set_pedal(r["which"], bool(r["pressed"])),
+            "force": lambda r: w.set_extra_force(r.get("newtons")),
+            "occlude": lambda r: w.occlude(r["tool"], float(r["seconds"])),
+            "scenario": lambda r: w.set_scenario(r["name"]),
+            "estop": lambda r: self.ur5.trigger_emergency_stop(),
+            "protective_stop": lambda r: self.ur5.trigger_protective_stop("world control"),
+            "shutdown": lambda r: self.stop(),
+        }  # fmt: skip
+
+    def run(self) -> int:
+        t0 = time.monotonic()
+        tick = 0
+        try:
+            while not self._stop.is_set():
+                tick += 1
+                deadline = t0 + tick * 0.001
+                t = tick * 0.001
+                inputs = self.world.step(t, np.asarray(self.ur5.tcp_pose()))
+                try:
+                    self.simio.send_inputs(inputs)
+                    if self.wc.lockstep:
+                        self.simio.step(inputs.tick_ms, timeout=1.0)
+                    self.simio.poll()
+                except Exception as exc:
+                    self.world.event("sim_io_error", error=str(exc))
+                permit = self.simio.permit(lockstep=self.wc.lockstep)
+                self.world.set_permit(permit)
+                self.ur5.set_safeguard_permit(permit)
+                if self.fw and not self.fw.alive and not getattr(self, "_fw_dead", False):
+                    self._fw_dead = True
+                    self.world.event("firmware_exited", code=self.fw.proc.returncode)
+                if self.wc.duration is not None and t >= self.wc.duration:
+                    break
+                delay = deadline - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+                elif delay < -0.1:
+                    t0 += -delay  # fell far behind (machine busy): slip rather than race
+        finally:
+            self.shutdown()
+        return 0
+
+    def shutdown(self) -> None:
+        for closer in (
+            lambda: self.control.close(),
+            lambda: self.fw.stop() if self.fw else None,
+            lambda: self.simio.close(),
+            lambda: self.tracker.stop(),
+            lambda: self.ur5.stop(),
+            lambda: self.world.event("world_stopped"),
+            lambda: self.world.close(),
+        ):
+            with contextlib.suppress(Exception):
+                closer()
+
+
+def main(wc: WorldConfig) -> int:
+    wp = WorldProcess(wc)
+    signal.signal(signal.SIGTERM, lambda *_: wp.stop())
+    signal.signal(signal.SIGINT, lambda *_: wp.stop())
+    try:
+        endpoints = wp.start()
+    except Exception:
+        wp.shutdown()
+        raise
+    print(f"world ready: {wc.run_dir / 'endpoints.json'}", flush=True)
+    del endpoints
+    return wp.run()

@@ -1,0 +1,70 @@
+"""Where things are in the simulated operating room.
+
+The world frame is the robot's base frame, in millimetres. The NDI camera looks at the patient's head
+from about 1.1 m (inside the Vicra's 557-1336 mm volume); the nasal phantom is placed below the robot's
+home TCP, its axis pointing down into the head (patient supine). Markers are rigid offsets: the
+endoscope marker on the scope holder (in the TCP frame), the reference marker on the head clamp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula: UR's [rx, ry, rz] rotation vector -> rotation matrix."""
+    rv = np.asarray(rv, float)
+    theta = float(np.linalg.norm(rv))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = rv / theta
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * kx @ kx
+
+
+def transform(rot: np.ndarray, trans_mm: np.ndarray) -> np.ndarray:
+    t = np.eye(4)
+    t[:3, :3] = rot
+    t[:3, 3] = trans_mm
+    return t
+
+
+def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Camera-from-world transform of an NDI sensor at ``eye`` whose -z axis points at ``target``."""
+    z = np.asarray(eye, float) - np.asarray(target, float)
+    z /= np.linalg.norm(z)
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    world_from_cam = transform(np.column_stack([x, y, z]), np.asarray(eye, float))
+    return np.linalg.inv(world_from_cam)
+
+
+@dataclass
+class Scene:
+    nostril_mm: np.ndarray  # O, nostril centre in the world
+    nasal_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    camera_distance_mm: float = 1100.0
+    endoscope_marker_in_tcp: np.ndarray = field(default_factory=lambda: transform(np.eye(3), [0.0, 45.0, -160.0]))
+    reference_offset_mm: np.ndarray = field(default_factory=lambda: np.array([60.0, -40.0, 30.0]))
+    cam_from_world: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        eye = self.nostril_mm + np.array([-700.0, 300.0, 800.0])
+        eye = (
+            self.nostril_mm + (eye - self.nostril_mm) / np.linalg.norm(eye - self.nostril_mm) * self.camera_distance_mm
+        )
+        self.cam_from_world = look_at(eye, self.nostril_mm, np.array([0.0, 0.0, 1.0]))
+
+    def to_camera(self, world_pose: np.ndarray) -> np.ndarray:
+        return self.cam_from_world @ world_pose
+
+    def reference_pose(self) -> np.ndarray:
+        return transform(np.eye(3), self.nostril_mm + self.reference_offset_mm)
+
+    def tcp_matrix(self, tcp_pose_m: np.ndarray) -> np.ndarray:
+        """UR pose [x, y, z (m), rx, ry, rz] -> 4x4 in mm."""
+        p = np.asarray(tcp_pose_m, float)
+        return transform(rotvec_to_matrix(p[3:]), p[:3] * 1000.0)
