@@ -32,8 +32,6 @@ from raess_sim.world.phantom import NasalPhantom
 from raess_sim.world.scene import Scene
 from raess_sim.world.world import World, WorldOptions
 
-ENDOSCOPE_LENGTH_M = 0.20  # flange to scope tip: the UR5's TCP offset
-
 
 @dataclass
 class WorldConfig:
@@ -41,7 +39,6 @@ class WorldConfig:
     robot_host: str = "127.0.0.2"
     controller: str = "3.15"
     tracker: str = "vicra"
-    tracker_tcp_port: int = 8765
     firmware_bus: str = "pty"  # "pty" or "can:IFACE"
     lockstep: bool = False
     scenario: str = "idle"
@@ -64,7 +61,8 @@ class WorldProcess:
 
     def start(self) -> dict[str, Any]:
         cfg, wc = self.cfg, self.wc
-        kin = UR5Kinematics((0, 0, ENDOSCOPE_LENGTH_M, 0, 0, 0))
+        tcp_offset = (0.0, 0.0, cfg["endoscope"]["length_mm"] / 1000.0, 0.0, 0.0, 0.0)  # scope tip = TCP
+        kin = UR5Kinematics(tcp_offset)
         home_tip_mm = np.asarray(kin.fk(HOME_Q))[:3] * 1000.0
         scene = Scene(nostril_mm=home_tip_mm + np.array([0.0, 0.0, -30.0]))
         phantom = NasalPhantom(centre_mm=tuple(scene.nostril_mm), axis=tuple(scene.nasal_axis))
@@ -74,8 +72,11 @@ class WorldProcess:
             phantom,
             WorldOptions(
                 scenario=wc.scenario,
+                scope_radius_mm=cfg["endoscope"]["diameter_mm"] / 2,
                 eps_high_n=profile["eps_high_n"],
+                depth_at_eps_high_mm=cfg["sim"]["world"]["tissue_depth_at_eps_high_mm"],
                 adc_full_scale_n=cfg["firmware"]["force"]["adc_full_scale_n"],
+                pedal_bounce_ms=cfg["sim"]["world"]["pedal_bounce_ms"],
             ),
             record_dir=self.run_dir,
         )
@@ -83,19 +84,24 @@ class WorldProcess:
             wc.robot_host,
             wc.controller,
             record_dir=self.run_dir / "robot",
-            tcp_offset=(0, 0, ENDOSCOPE_LENGTH_M, 0, 0, 0),
+            tcp_offset=tcp_offset,
             permit_timeout_s=0.05,
+            protective_unlock_delay_s=cfg["sim"]["ur5"]["protective_unlock_delay_s"],
         )
         self.ur5.start(threaded=True)
         self._started.append(self.ur5)
+        trk = cfg["tracker"]
         ndi = NDISim(
+            tools=trk["tools"],
             pose_source=self.world.pose_source,
             model=wc.tracker,
-            noise_rms_mm=cfg["tracker"]["noise_rms_mm"],
-            rate_hz=cfg["tracker"]["pose_rate_hz"],
+            noise_rms_mm=trk["noise_rms_mm"],
+            rot_noise_deg=trk["rot_noise_deg"],
+            rate_hz=trk["pose_rate_hz"],
+            frame_rate_hz=trk["frame_rate_hz"],
         )
         if wc.tracker == "vega":
-            self.tracker = TcpTransport(ndi, wc.robot_host, wc.tracker_tcp_port).start()
+            self.tracker = TcpTransport(ndi, wc.robot_host, trk["tcp_port"]).start()
             tracker_ep: dict[str, Any] = {"model": "vega", "tcp": f"{wc.robot_host}:{self.tracker.address[1]}"}
         else:
             self.tracker = PtyTransport(ndi, self.run_dir / "ndi.pty").start()

@@ -29,6 +29,7 @@ class WorldOptions:
     scenario: str = "idle"
     scope_radius_mm: float = 2.0  # 4 mm rigid sinus endoscope
     eps_high_n: float = 3.5628  # stiffness reference: the active tissue's eps_H (config default profile)
+    depth_at_eps_high_mm: float = 2.0
     adc_full_scale_n: float = 40.0
     pedal_bounce_ms: float = 3.0
     seed: int = 1
@@ -47,7 +48,7 @@ class World:
         self._lock = threading.Lock()
         self.hand = SCENARIOS[o.scenario](self.scene.nostril_mm, self.scene.nasal_axis, o.seed)
         self._hand_t0 = 0.0
-        self.tissue = TissueContact(o.eps_high_n)
+        self.tissue = TissueContact(o.eps_high_n, o.depth_at_eps_high_mm)
         self.imu = ImuModel(seed=o.seed)
         self.left = BouncingSwitch(o.pedal_bounce_ms, seed=o.seed)
         self.right = BouncingSwitch(o.pedal_bounce_ms, seed=o.seed + 1)
