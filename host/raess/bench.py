@@ -4,6 +4,8 @@ in the same run. Benchmarks measure; tests assert behaviour (developers' guide).
 
 from __future__ import annotations
 
+import itertools
+import os
 import statistics
 import tempfile
 import time
@@ -90,7 +92,50 @@ def bench_config_rtt(rounds: int = 50) -> list[str]:
     ]
 
 
-BENCHES: dict[str, Callable[[], list[str]]] = {"e2e": bench_e2e, "codec": bench_codec, "config-rtt": bench_config_rtt}
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def bench_rtde(seconds: float = 4.0) -> list[str]:
+    """The UR5 simulator's RTDE output at 500 Hz (e-Series): arrival-period jitter at the real ur-rtde client,
+    and the simulator's CPU use, against the ideal 2 ms period."""
+    import rtde_receive
+    from raess_sim.ur5.process import UR5SimProcess
+
+    sim = UR5SimProcess("127.0.0.31", "5.11").start()
+    try:
+        pid = sim._proc.pid
+        r = rtde_receive.RTDEReceiveInterface("127.0.0.31", 500.0)
+        arrivals, last = [], r.getTimestamp()
+        cpu0, t0 = _cpu_seconds(pid), time.perf_counter()
+        while time.perf_counter() - t0 < seconds:
+            ts = r.getTimestamp()
+            if ts != last:
+                arrivals.append(time.perf_counter())
+                last = ts
+            time.sleep(0.0002)  # poll at 5 kHz without starving the client's receive thread
+        cpu = (_cpu_seconds(pid) - cpu0) / (time.perf_counter() - t0)
+        r.disconnect()
+    finally:
+        sim.stop()
+    periods = [b - a for a, b in itertools.pairwise(arrivals)]
+    q = statistics.quantiles(periods, n=100)
+    ideal = 0.002
+    return [
+        f"RTDE 500 Hz at the client ({len(arrivals)} packets in {seconds:.0f} s = {len(arrivals) / seconds:.0f} Hz): "
+        f"period p50 {q[49] * 1e3:.2f} ms, p99 {q[98] * 1e3:.2f} ms, max {max(periods) * 1e3:.2f} ms; "
+        f"ratio p99 / ideal 2 ms: {q[98] / ideal:.2f}",
+        f"UR5 simulator CPU at 500 Hz: {100 * cpu:.0f} % of one core",
+    ]
+
+
+BENCHES: dict[str, Callable[[], list[str]]] = {
+    "e2e": bench_e2e,
+    "codec": bench_codec,
+    "config-rtt": bench_config_rtt,
+    "rtde": bench_rtde,
+}
 
 
 def main(names: list[str] | None = None) -> int:
