@@ -1,0 +1,56 @@
+"""The host's robot client (real ur-rtde) against the UR5 simulator: state, freshness, servoL, stop bits."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from raess.devices.robot import SAFEGUARD, RobotClient, describe_safety
+from raess_sim.ur5.process import UR5SimProcess
+
+pytestmark = pytest.mark.timeout(90)
+HOST = "127.0.0.41"
+
+
+@pytest.fixture(scope="module")
+def rig():
+    sim = UR5SimProcess(HOST, "3.15", permit_timeout_s=0.05).start()
+    sim.feed_permit(True, 0.005)
+    client = RobotClient(HOST)
+    yield sim, client
+    client.close()
+    sim.stop()
+
+
+def test_state_is_fresh_and_servo_moves_the_tcp(rig) -> None:
+    _sim, client = rig
+    st = client.read()
+    assert not st.stopped, describe_safety(st.safety_bits)
+    assert client.age() < 0.05
+    target = st.tcp_pose.copy()
+    target[2] += 0.01  # 10 mm up
+    for _ in range(200):  # 1.6 s at 125 Hz
+        t0 = time.monotonic()
+        client.servo_l(target, 0.008)
+        time.sleep(max(0.0, 0.008 - (time.monotonic() - t0)))
+    client.hold()
+    assert np.linalg.norm(client.read().tcp_pose[:3] - target[:3]) < 0.5e-3
+
+
+def test_a_dropped_permit_shows_in_the_bits_though_servol_returns_true(rig) -> None:
+    sim, client = rig
+    sim.feed_permit(None)  # the permit goes stale
+    deadline = time.monotonic() + 2
+    while time.monotonic() < deadline and not client.read().safety_bits & SAFEGUARD:
+        time.sleep(0.01)
+    st = client.read()
+    assert st.stopped and "safeguard stop" in describe_safety(st.safety_bits)
+    assert client.servo_l(st.tcp_pose, 0.008) is True  # ur-rtde cannot tell: the bits can
+    sim.feed_permit(True, 0.005)
+
+
+def test_a_silent_robot_is_stale(rig) -> None:
+    _, client = rig
+    client.read()
+    assert client.age(now=client.clock() + 0.5) >= 0.45
