@@ -53,6 +53,11 @@ class World:
         self.left = BouncingSwitch(o.pedal_bounce_ms, seed=o.seed)
         self.right = BouncingSwitch(o.pedal_bounce_ms, seed=o.seed + 1)
         self.t = 0.0
+        # the instrument's orientation (shaft along the nasal axis); its IMU is mounted in this frame
+        n = self.scene.nasal_axis
+        x = np.cross([0.0, 1.0, 0.0], n)
+        x = x / np.linalg.norm(x)
+        self.instrument_rot = np.column_stack([x, np.cross(n, x), n])
         self.instrument_mm = np.zeros(3)
         self.tip_mm = np.zeros(3)
         self.force_n = np.zeros(3)  # on the endoscope tip, world frame
@@ -117,7 +122,7 @@ class World:
             if self.extra_force_n is not None:
                 f_sensor = f_sensor + self.extra_force_n
             adc = force_to_adc(f_sensor, self.options.adc_full_scale_n)
-            f_imu, w_imu = self.imu.measure(a / 1000.0, np.eye(3), np.zeros(3))
+            f_imu, w_imu = self.imu.measure(a / 1000.0, self.instrument_rot, np.zeros(3))
             din = (self.left.level_at(t) << PIN_LEFT) | (self.right.level_at(t) << PIN_RIGHT)
             inputs = Inputs(int(t * 1000), (*adc, 0, 0, 0), din, ImuModel.registers(f_imu, w_imu))
             if self._gt is not None and t >= self._next_record:
@@ -143,10 +148,7 @@ class World:
             if self.occluded_until.get(tool, -1.0) > self.t:
                 return None
             if tool == "instrument":
-                n = self.scene.nasal_axis
-                x = np.cross([0.0, 1.0, 0.0], n)
-                x = x / np.linalg.norm(x)
-                world = transform(np.column_stack([x, np.cross(n, x), n]), self.instrument_mm)
+                world = transform(self.instrument_rot, self.instrument_mm)
             elif tool == "endoscope":
                 world = self.tcp @ self.scene.endoscope_marker_in_tcp
             elif tool == "reference":
