@@ -11,24 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-
-
-def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: UR's [rx, ry, rz] rotation vector -> rotation matrix."""
-    rv = np.asarray(rv, float)
-    theta = float(np.linalg.norm(rv))
-    if theta < 1e-12:
-        return np.eye(3)
-    k = rv / theta
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(theta) * kx + (1 - np.cos(theta)) * kx @ kx
-
-
-def transform(rot: np.ndarray, trans_mm: np.ndarray) -> np.ndarray:
-    t = np.eye(4)
-    t[:3, :3] = rot
-    t[:3, 3] = trans_mm
-    return t
+from raess.geometry import rotvec_to_matrix, transform
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:

@@ -1,0 +1,241 @@
+"""The real-time loop (paper 1 Sections III-IV): one cycle per robot period (125 Hz CB3, 500 Hz e-Series).
+
+Each cycle reads the robot's state (ur-rtde), drains the firmware bus (E2E-checked, fresh by the
+firmware's clock), takes new tracker frames (the tracker client runs in its own process), sends the host
+heartbeat at 50 Hz, decides the mode (:mod:`raess.control.modes`), and commands servoL — or holds. The
+commanded speed never exceeds what the fixtures allow (the minimum over hyperboloid, force and CT
+fixtures). Every decision and command is recorded to the session's ``commands.jsonl``; each cycle's
+compute time is measured against its deadline.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from raess.bus import Link, Received
+from raess.config import Config
+from raess.control.cleaning import LensCleaning
+from raess.control.modes import Mode, Situation, decide
+from raess.devices.robot import RobotState, describe_safety
+from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
+from raess.geometry import rotvec_to_matrix
+from raess.instrument_estimate import InstrumentEstimate
+from raess.session import Session
+
+
+class TargetPolicy(Protocol):
+    """Where the endoscope tip should go, and how fast to approach it (paper 1 Sec. III, Fig. 4)."""
+
+    def target(self, instrument_mm: np.ndarray, instrument_axis: np.ndarray, tip_mm: np.ndarray) -> np.ndarray | None:
+        """The tip target (mm), or None to hover (dead zone)."""
+        ...
+
+    def velocity(self, error_mm: np.ndarray, allowed_mm_s: float) -> np.ndarray:
+        """Approach velocity (mm/s) for a position error, never above ``allowed_mm_s``."""
+        ...
+
+
+class RobotPort(Protocol):
+    def read(self) -> RobotState: ...
+    def age(self, now: float | None = None) -> float: ...
+    def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> bool: ...
+    def hold(self) -> None: ...
+
+
+class TrackerPort(Protocol):
+    def poll(self) -> list[Any]: ...
+    def is_fresh(self, name: str, timeout_s: float, now: float | None = None) -> bool: ...
+
+
+@dataclass
+class Operator:
+    """What the console asks for (never a substitute for the pedal)."""
+
+    inhibit: bool = False
+    clean_requested: bool = False
+
+
+@dataclass
+class CycleStats:
+    cycles: int = 0
+    deadline_misses: int = 0
+    compute_s: list[float] = field(default_factory=list)
+
+
+@dataclass
+class ControlLoop:
+    cfg: Config
+    robot: RobotPort
+    link: Link
+    tracker: TrackerPort | None
+    fixtures: FixtureSet
+    policy: TargetPolicy
+    registration: np.ndarray  # 4x4 tracker (camera, mm) -> robot base (mm)
+    session: Session | None = None
+    nasal_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))  # into the nose, robot frame
+    clock: Callable[[], float] = time.monotonic
+    operator: Operator = field(default_factory=Operator)
+    estimate: InstrumentEstimate = field(default_factory=InstrumentEstimate)
+    stats: CycleStats = field(default_factory=CycleStats)
+    mode: Mode = Mode.HOLD
+    reason: str = "starting"
+    limit: SpeedLimit | None = None
+    cleaning: LensCleaning | None = None
+    _t0: float = field(default_factory=time.monotonic)
+    _next_hb: float = 0.0
+    _right_presses: int | None = None
+    _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
+    _holding: bool = False
+    _commands: Any = None
+
+    def __post_init__(self) -> None:
+        rate = 125.0 if self.cfg["robot"]["controller"].startswith("3") else 500.0
+        self.period = 1.0 / rate
+        if self.session is not None:
+            self._commands = open(self.session.dir / "commands.jsonl", "a", buffering=1)  # noqa: SIM115
+
+    # ---- inputs ---------------------------------------------------------------------------------
+    def _drain_bus(self) -> None:
+        while (r := self.link.poll(0.0)) is not None:
+            if isinstance(r, Received) and r.usable and r.name == "ImuAccel" and self.estimate.ready:
+                f = np.array([r.signals["Ax"], r.signals["Ay"], r.signals["Az"]])
+                self.estimate.add_acceleration(self.clock(), f, self._instrument_rot)
+
+    def _drain_tracker(self) -> None:
+        if self.tracker is None:
+            return
+        for frame in self.tracker.poll():
+            pose = frame.poses.get("instrument")
+            if pose is None:
+                continue
+            world = self.registration @ pose
+            self._instrument_rot = world[:3, :3]
+            self.estimate.add_position(frame.rx_time, world[:3, 3])
+
+    def _heartbeat(self, now: float) -> None:
+        if now >= self._next_hb:
+            state = {Mode.FOLLOW: "FOLLOWING", Mode.CLEANING: "CLEANING", Mode.HOLD: "HOLD", Mode.STOPPED: "HOLD"}
+            self.link.send("HostHeartbeat", HostState=state[self.mode], HostUptimeMs=int((now - self._t0) * 1000))
+            self._next_hb = now + 1.0 / 50  # 50 Hz (architecture note, timing budget)
+
+    def situation(self, robot: RobotState, now: float) -> Situation:
+        link = self.link
+        st = link.latest("SafetyState")
+        fw_fresh = link.is_fresh("SafetyState", now)
+        fw_stop = bool(st and (st.signals["State"] == "STOP" or not st.signals["RunPermit"]))
+        pedals = link.latest("Pedals")
+        right = int(pedals.signals["RightPressCount"]) if pedals else None
+        requested = False
+        if right is not None:
+            if self._right_presses is not None and right != self._right_presses:
+                requested = True
+            self._right_presses = right
+        requested = requested or self.operator.clean_requested
+        self.operator.clean_requested = False
+        robot_timeout = 3 * self.period
+        instrument_fresh = self.tracker is not None and self.tracker.is_fresh(
+            "instrument", 3.0 / self.cfg["tracker"]["pose_rate_hz"], now
+        )
+        return Situation(
+            firmware_fresh=fw_fresh,
+            firmware_stop=fw_stop,
+            firmware_reason=str(st.signals["Reason"]) if st else "no data",
+            robot_fresh=self.robot.age(now) <= robot_timeout,
+            robot_stopped=robot.stopped,
+            robot_reason=describe_safety(robot.safety_bits),
+            pedals_fresh=link.is_fresh("Pedals", now),
+            left_pedal_held=bool(pedals and pedals.signals["LeftPressed"]),
+            cleaning_requested=requested,
+            cleaning_active=self.cleaning is not None and not self.cleaning.done,
+            console_inhibit=self.operator.inhibit,
+            instrument_fresh=instrument_fresh,
+        )
+
+    # ---- the cycle -------------------------------------------------------------------------------
+    def cycle(self) -> None:
+        t_start = self.clock()
+        robot = self.robot.read()
+        self._drain_bus()
+        self._drain_tracker()
+        now = self.clock()
+        self._heartbeat(now)
+        sit = self.situation(robot, now)
+        mode, reason = decide(sit)
+        if mode is not Mode.CLEANING and self.cleaning is not None and not sit.cleaning_active:
+            self.cleaning = None
+        if (mode, reason) != (self.mode, self.reason):
+            self._record({"event": "mode", "mode": mode.value, "reason": reason})
+        self.mode, self.reason = mode, reason
+        tip = robot.tcp_mm
+        axis = self._scope_axis(robot)
+        state = EndoscopeState(tip, axis, robot.tcp_speed[:3] * 1000.0)
+        ev = self.fixtures.evaluate(state)
+        self.limit = ev.limit
+        v = np.zeros(3)
+        if mode is Mode.FOLLOW:
+            target = self.policy.target(self.estimate.position(now), axis, tip)
+            if target is not None:
+                v = self.policy.velocity(target - tip, ev.limit.speed_mm_s)
+        elif mode is Mode.CLEANING:
+            if self.cleaning is None:
+                self.cleaning = LensCleaning(tip, -self.nasal_axis, **self._cleaning_args())
+            v = self.cleaning.velocity(tip, self.period, ev.limit.speed_mm_s)
+        if mode in (Mode.FOLLOW, Mode.CLEANING):
+            v = self.fixtures.constrain(state, v)
+            speed = float(np.linalg.norm(v))
+            if speed > ev.limit.speed_mm_s > 0:
+                v = v * (ev.limit.speed_mm_s / speed)
+            elif ev.limit.speed_mm_s <= 0:
+                v = np.zeros(3)
+            pose = robot.tcp_pose.copy()
+            pose[:3] = (tip + v * self.period) / 1000.0
+            self.robot.servo_l(
+                pose, self.period, self.cfg["robot"]["servo_lookahead_s"], self.cfg["robot"]["servo_gain"]
+            )
+            self._holding = False
+            self._record({"cmd": "servoL", "pose": pose.round(6).tolist(), "v_mm_s": v.round(3).tolist(),
+                          "allowed": ev.limit.speed_mm_s, "by": ev.limit.source, "layer": ev.limit.layer})  # fmt: skip
+        elif not self._holding:
+            self.robot.hold()
+            self._holding = True
+            self._record({"cmd": "hold", "reason": reason})
+        compute = self.clock() - t_start
+        self.stats.cycles += 1
+        self.stats.compute_s.append(compute)
+        if compute > self.period:
+            self.stats.deadline_misses += 1
+            self._record({"event": "deadline_miss", "compute_s": compute})
+
+    def _scope_axis(self, robot: RobotState) -> np.ndarray:
+        return rotvec_to_matrix(robot.tcp_pose[3:]) @ np.array([0.0, 0.0, 1.0])
+
+    def _cleaning_args(self) -> dict[str, float]:
+        c = self.cfg.get("cleaning", {})
+        return {k: c[k] for k in ("retract_mm", "dwell_s", "speed_mm_s") if k in c}
+
+    def _record(self, rec: dict[str, Any]) -> None:
+        if self._commands is not None:
+            self._commands.write(json.dumps({"t": self.clock(), **rec}) + "\n")
+
+    def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> CycleStats:
+        t0 = self.clock()
+        k = 0
+        while not should_stop() and (duration is None or self.clock() - t0 < duration):
+            self.cycle()
+            k += 1
+            delay = t0 + k * self.period - self.clock()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -10 * self.period:
+                t0 = self.clock() - k * self.period  # far behind: resynchronise rather than burst
+        return self.stats
+
+    def close(self) -> None:
+        if self._commands is not None:
+            self._commands.close()
