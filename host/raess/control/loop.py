@@ -87,7 +87,7 @@ class ControlLoop:
     reason: str = "starting"
     limit: SpeedLimit | None = None
     cleaning: LensCleaning | None = None
-    _t0: float = field(default_factory=time.monotonic)
+    _t0: float = 0.0
     _next_hb: float = 0.0
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -97,6 +97,7 @@ class ControlLoop:
     def __post_init__(self) -> None:
         rate = 125.0 if self.cfg["robot"]["controller"].startswith("3") else 500.0
         self.period = 1.0 / rate
+        self._t0 = self.clock()
         if self.session is not None:
             self._commands = open(self.session.dir / "commands.jsonl", "a", buffering=1)  # noqa: SIM115
 
@@ -121,7 +122,9 @@ class ControlLoop:
     def _heartbeat(self, now: float) -> None:
         if now >= self._next_hb:
             state = {Mode.FOLLOW: "FOLLOWING", Mode.CLEANING: "CLEANING", Mode.HOLD: "HOLD", Mode.STOPPED: "HOLD"}
-            self.link.send("HostHeartbeat", HostState=state[self.mode], HostUptimeMs=int((now - self._t0) * 1000))
+            self.link.send(
+                "HostHeartbeat", HostState=state[self.mode], HostUptimeMs=int((now - self._t0) * 1000) % 2**32
+            )
             self._next_hb = now + 1.0 / 50  # 50 Hz (architecture note, timing budget)
 
     def situation(self, robot: RobotState, now: float) -> Situation:

@@ -1,0 +1,174 @@
+"""The control loop's cycle on a simulated clock: fake robot and tracker, a fake firmware on a virtual bus.
+
+Each safety behaviour is checked on the commands the loop actually sends: no servoL without a held pedal,
+a fresh firmware permit and a tracked instrument; a firmware stop or stale firmware data holds at once;
+the commanded speed never exceeds the fixtures' allowed speed.
+"""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+from raess.bus import Link, open_bus
+from raess.config import load_config
+from raess.control.loop import ControlLoop
+from raess.control.modes import Mode
+from raess.devices.robot import NORMAL, SAFEGUARD, RobotState
+from raess.devices.tracker import TrackerFrame
+from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
+
+pytestmark = pytest.mark.timeout(60)
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+@dataclass
+class FakeRobot:
+    clock: Clock
+    tcp: np.ndarray = field(default_factory=lambda: np.array([0.1, -0.4, 0.3, 0.0, 3.14159, 0.0]))
+    bits: int = NORMAL
+    servo: list[np.ndarray] = field(default_factory=list)
+    holds: int = 0
+
+    def read(self) -> RobotState:
+        return RobotState(self.tcp.copy(), np.zeros(6), np.zeros(6), self.bits, self.clock.t, self.clock.t)
+
+    def age(self, now: float | None = None) -> float:
+        return 0.0
+
+    def servo_l(self, pose, dt, lookahead=0.1, gain=300.0) -> bool:
+        self.servo.append(np.asarray(pose))
+        self.tcp = np.asarray(pose, float)
+        return True
+
+    def hold(self) -> None:
+        self.holds += 1
+
+
+@dataclass
+class FakeTracker:
+    clock: Clock
+    visible: bool = True
+    frame: int = 0
+
+    def poll(self) -> list[TrackerFrame]:
+        self.frame += 3
+        pose = np.eye(4)
+        pose[:3, 3] = (100.0, -400.0, 280.0)
+        return [TrackerFrame(self.frame, self.clock.t, {"instrument": pose if self.visible else None}, {})]
+
+    def is_fresh(self, name: str, timeout_s: float, now: float | None = None) -> bool:
+        return self.visible
+
+
+class Limit:
+    name = "test"
+
+    def __init__(self, speed: float) -> None:
+        self.speed = speed
+
+    def limit(self, state: EndoscopeState) -> SpeedLimit:
+        return SpeedLimit(self.speed, "test", "buffer")
+
+    def constrain(self, state: EndoscopeState, v: np.ndarray) -> np.ndarray:
+        return v
+
+
+class Policy:
+    def target(self, instrument_mm, axis, tip_mm):
+        return instrument_mm + np.array([0.0, 0.0, 10.0])
+
+    def velocity(self, error_mm, allowed):
+        return 5.0 * error_mm  # deliberately ignores the limit: the loop must enforce it
+
+
+@pytest.fixture
+def rig():
+    clock = Clock()
+    chan = f"loop-{uuid.uuid4().hex}"
+    cfg = load_config()
+    fw = Link(open_bus(f"virtual:{chan}"), cfg, node="FW", clock=clock)
+    host = Link(open_bus(f"virtual:{chan}"), cfg, clock=clock)
+    robot, tracker = FakeRobot(clock), FakeTracker(clock)
+    loop = ControlLoop(cfg, robot, host, tracker, FixtureSet([Limit(4.0)]), Policy(), np.eye(4), clock=clock)
+    yield loop, fw, robot, tracker, clock
+    fw.close()
+    host.close()
+
+
+def firmware_says(fw: Link, clock: Clock, state="NORMAL", permit=1, left=1) -> None:
+    fw.send("SafetyState", State=state, Reason="NONE" if state != "STOP" else "FORCE_HIGH", RunPermit=permit,
+            Latched=int(state == "STOP"), UptimeMs=int(clock.t * 1000) % 2**32)  # fmt: skip
+    fw.send("Pedals", LeftPressed=left)
+
+
+def run(loop, fw, clock, cycles: int, **firmware) -> None:
+    import time
+
+    for _ in range(cycles):
+        clock.t += loop.period
+        if firmware is not None and firmware.get("silent") is not True:
+            firmware_says(fw, clock, **{k: v for k, v in firmware.items() if k != "silent"})
+        time.sleep(0.0005)  # let the virtual bus deliver
+        loop.cycle()
+
+
+def test_follows_only_with_pedal_permit_and_tracking_and_within_the_allowed_speed(rig) -> None:
+    loop, fw, robot, _tracker, clock = rig
+    run(loop, fw, clock, 5, left=0)
+    assert loop.mode is Mode.HOLD and "dead-man" in loop.reason and not robot.servo
+    run(loop, fw, clock, 20, left=1)
+    assert loop.mode is Mode.FOLLOW and robot.servo
+    speeds = [
+        np.linalg.norm(b[:3] - a[:3]) * 1000 / loop.period for a, b in zip(robot.servo, robot.servo[1:], strict=False)
+    ]
+    assert max(speeds) <= 4.0 + 1e-6
+
+
+def test_firmware_stop_and_permit_low_stop_at_once(rig) -> None:
+    loop, fw, robot, _, clock = rig
+    run(loop, fw, clock, 10)
+    assert loop.mode is Mode.FOLLOW
+    n = len(robot.servo)
+    run(loop, fw, clock, 1, state="STOP", permit=0)
+    assert loop.mode is Mode.STOPPED and "FORCE_HIGH" in loop.reason
+    assert len(robot.servo) == n and robot.holds >= 1
+    run(loop, fw, clock, 3, permit=0)
+    assert loop.mode is Mode.STOPPED and len(robot.servo) == n
+
+
+def test_stale_firmware_holds(rig) -> None:
+    loop, fw, _robot, _, clock = rig
+    run(loop, fw, clock, 10)
+    assert loop.mode is Mode.FOLLOW
+    run(loop, fw, clock, 8, silent=True)  # 64 ms without SafetyState (> 50 ms timeout)
+    assert loop.mode is Mode.HOLD and "stale" in loop.reason
+
+
+def test_tracker_loss_and_robot_stop(rig) -> None:
+    loop, fw, robot, tracker, clock = rig
+    run(loop, fw, clock, 10)
+    tracker.visible = False
+    run(loop, fw, clock, 1)
+    assert loop.mode is Mode.HOLD and "not tracked" in loop.reason
+    tracker.visible = True
+    robot.bits = NORMAL | SAFEGUARD
+    run(loop, fw, clock, 1)
+    assert loop.mode is Mode.STOPPED and "safeguard" in loop.reason
+
+
+def test_zero_allowed_speed_means_no_motion(rig) -> None:
+    loop, fw, robot, _, clock = rig
+    loop.fixtures = FixtureSet([Limit(0.0)])
+    run(loop, fw, clock, 10)
+    for a, b in zip(robot.servo, robot.servo[1:], strict=False):
+        assert np.allclose(a[:3], b[:3])
