@@ -86,6 +86,8 @@ class ControlLoop:
     mode: Mode = Mode.HOLD
     reason: str = "starting"
     limit: SpeedLimit | None = None
+    limits: list[SpeedLimit] = field(default_factory=list)
+    endoscope: EndoscopeState | None = None
     cleaning: LensCleaning | None = None
     _t0: float = 0.0
     _next_hb: float = 0.0
@@ -93,6 +95,7 @@ class ControlLoop:
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
     _commands: Any = None
+    frame_hooks: list[Callable[[Received], None]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         rate = 125.0 if self.cfg["robot"]["controller"].startswith("3") else 500.0
@@ -104,6 +107,9 @@ class ControlLoop:
     # ---- inputs ---------------------------------------------------------------------------------
     def _drain_bus(self) -> None:
         while (r := self.link.poll(0.0)) is not None:
+            if isinstance(r, Received):
+                for hook in self.frame_hooks:
+                    hook(r)
             if isinstance(r, Received) and r.usable and r.name == "ImuAccel" and self.estimate.ready:
                 f = np.array([r.signals["Ax"], r.signals["Ay"], r.signals["Az"]])
                 self.estimate.add_acceleration(self.clock(), f, self._instrument_rot)
@@ -179,7 +185,7 @@ class ControlLoop:
         axis = self._scope_axis(robot)
         state = EndoscopeState(tip, axis, robot.tcp_speed[:3] * 1000.0)
         ev = self.fixtures.evaluate(state)
-        self.limit = ev.limit
+        self.limit, self.limits, self.endoscope = ev.limit, ev.limits, state
         v = np.zeros(3)
         if mode is Mode.FOLLOW:
             target = self.policy.target(self.estimate.position(now), axis, tip)

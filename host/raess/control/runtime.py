@@ -1,0 +1,269 @@
+"""The host process: bus link, robot and tracker clients, fixtures and the control loop, with the operator
+socket for the console. Built from the world's ``endpoints.json`` in simulation, or from the same keys
+describing real devices.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from raess.bus import Link, Received, open_bus
+from raess.config import Config, firmware_parameters
+from raess.control.loop import ControlLoop, TargetPolicy
+from raess.control.operator_socket import OperatorSocket, Request
+from raess.devices.robot import RobotClient, describe_safety
+from raess.devices.tracker import TrackerClient
+from raess.fixtures import FixtureSet
+from raess.fixtures.force import ForceFixture
+from raess.protocol import ProtocolError
+from raess.session import Session
+
+ACK_TIMEOUT_S = 0.5
+
+
+@dataclass
+class PendingAck:
+    frame_id: int
+    counter: int
+    reply: Callable[[dict[str, Any]], None]
+    deadline: float
+    on_ok: Callable[[], None] | None = None
+
+
+class HostRuntime:
+    def __init__(
+        self,
+        cfg: Config,
+        endpoints: dict[str, Any],
+        session: Session,
+        *,
+        registration: np.ndarray,
+        fixtures: FixtureSet,
+        policy: TargetPolicy,
+        romfiles: list[str],
+        nasal_axis: np.ndarray | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.session = session
+        self.link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
+        self.robot = RobotClient(endpoints["robot"]["host"])
+        trk = endpoints["tracker"]
+        tracker_cfg: dict[str, Any] = {"romfiles": romfiles}
+        if "pty" in trk:
+            tracker_cfg |= {"tracker type": "polaris", "serial port": trk["pty"]}
+        else:
+            host, port = trk["tcp"].rsplit(":", 1)
+            tracker_cfg |= {"tracker type": "vega", "ip address": host, "port": int(port)}
+        self.tracker = TrackerClient(tracker_cfg, list(cfg["tracker"]["tools"])).start()
+        self.fixtures = fixtures
+        self.force_fixture = next((f for f in fixtures.fixtures if isinstance(f, ForceFixture)), None)
+        self.profile_name = cfg["firmware"]["default_profile"]
+        self.loop = ControlLoop(
+            cfg, self.robot, self.link, self.tracker, fixtures, policy, registration, session=session,
+            **({"nasal_axis": nasal_axis} if nasal_axis is not None else {}),
+        )  # fmt: skip
+        self.loop.frame_hooks.append(self._on_frame)
+        self.operator = OperatorSocket(str(session.dir / "host.sock"))
+        self._acks: list[PendingAck] = []
+        self._events: list[dict[str, Any]] = []
+        self._next_status = 0.0
+        self.event("host", "host started")
+
+    # ---- events and frames -----------------------------------------------------------------------
+    def event(self, kind: str, text: str) -> None:
+        self._events = [*self._events[-49:], {"t": time.time(), "kind": kind, "text": text}]
+        self.session.event(kind, text=text)
+
+    def _on_frame(self, r: Received) -> None:
+        if r.name == "Force" and self.force_fixture is not None and r.usable:
+            self.force_fixture.update(str(r.signals["Zone"]))
+        if r.name == "CmdAck":
+            for p in list(self._acks):
+                if r.signals["AckedId"] == p.frame_id and r.signals["AckedCounter"] == p.counter:
+                    self._acks.remove(p)
+                    ok = r.signals["Result"] == "OK"
+                    p.reply({"ok": ok, "reply": str(r.signals["Result"])})
+                    self.event("ack", f"{r.signals['Result']} for frame {p.frame_id:#x}")
+                    if ok and p.on_ok:
+                        p.on_ok()
+
+    # ---- operator commands -----------------------------------------------------------------------
+    def _command(self, name: str, reply: Callable[[dict[str, Any]], None], on_ok=None, **signals: Any) -> None:
+        try:
+            data, _ = self.link.send_command(name, signals)
+        except ProtocolError as exc:
+            reply({"ok": False, "reply": str(exc)})
+            return
+        self._acks.append(
+            PendingAck(data.arbitration_id, data.data[1] & 0x0F, reply, time.monotonic() + ACK_TIMEOUT_S, on_ok)
+        )
+
+    def handle(self, req: Request) -> None:
+        c, reply = req.cmd, req.reply
+        name = c.get("cmd")
+        self.event("operator", f"{name} { ({k: v for k, v in c.items() if k != 'cmd'}) }")
+        try:
+            if name == "inhibit":
+                self.loop.operator.inhibit = bool(c["value"])
+                reply({"ok": True, "reply": "following inhibited" if c["value"] else "following allowed"})
+            elif name == "clean":
+                self.loop.operator.clean_requested = True
+                reply({"ok": True, "reply": "lens cleaning requested"})
+            elif name == "stop":
+                self.link.send("StopRequest", Source="CONSOLE", HostUptimeMs=int(time.monotonic() * 1000) % 2**32)
+                reply({"ok": True, "reply": "stop sent"})
+            elif name == "clear_stop":
+                self._command("StopClearReq", reply, ClearReason=str(c["reason"]))
+            elif name == "profile":
+                idx = self.cfg.tissue_names.index(c["name"])
+
+                def switched(n: str = c["name"]) -> None:
+                    self.profile_name = n
+                    if self.force_fixture is not None:
+                        self.force_fixture.update(self.force_fixture.zone, self.cfg.profile(n))
+
+                self._command("ProfileCmd", reply, on_ok=switched, ProfileId=idx)
+            elif name == "set_param":
+                params = {p.name: p for p in firmware_parameters(self.cfg)}
+                p = params[c["name"]]
+                raw = p.to_raw(float(c["value"]))
+                if not p.raw_min <= raw <= p.raw_max:
+                    reply({"ok": False, "reply": f"{p.name}: {c['value']} {p.unit} outside "
+                                                 f"{p.raw_min * p.scale:g}..{p.raw_max * p.scale:g}"})  # fmt: skip
+                    return
+                self._command("ConfigCmd", reply, ParamId=p.name, **{p.signal: float(c["value"])})
+            elif name == "strategy":
+                pol = self.loop.policy
+                if hasattr(pol, "set_strategy"):
+                    pol.set_strategy(float(c["d_ie_mm"]), float(c["theta_ie_deg"]))
+                    reply({"ok": True, "reply": f"strategy {c['d_ie_mm']} mm / {c['theta_ie_deg']} deg"})
+                else:
+                    reply({"ok": False, "reply": "this tracking policy has no strategies"})
+            else:
+                reply({"ok": False, "reply": f"unknown command {name!r}"})
+        except (KeyError, ValueError, TypeError) as exc:
+            reply({"ok": False, "reply": f"{name}: bad arguments ({exc})"})
+
+    # ---- status ----------------------------------------------------------------------------------
+    def status(self) -> dict[str, Any]:
+        link, loop = self.link, self.loop
+        st, fs, force, ped = (link.latest(n) for n in ("SafetyState", "FwStatus", "Force", "Pedals"))
+        acc, gyr = link.latest("ImuAccel"), link.latest("ImuGyro")
+        robot = self.robot._last
+        prof = self.cfg.profile(self.profile_name)
+        lim = loop.limit
+        comp = sorted(loop.stats.compute_s[-2000:])
+        return {
+            "t": time.time(),
+            "mode": loop.mode.value,
+            "reason": loop.reason,
+            "inhibit": loop.operator.inhibit,
+            "robot": {
+                "tcp_mm": robot.tcp_mm.round(2).tolist() if robot else None,
+                "speed_mm_s": robot.speed_mm_s if robot else 0.0,
+                "safety_bits": robot.safety_bits if robot else 0,
+                "safety": describe_safety(robot.safety_bits) if robot else "no data",
+                "fresh": self.robot.age() <= 3 * loop.period,
+            },
+            "allowed": {
+                "speed_mm_s": lim.speed_mm_s if lim else 0.0,
+                "source": lim.source if lim else "",
+                "layer": lim.layer if lim else "",
+                "limits": self._limits(),
+            },
+            "tracker": {
+                "tools": {n: self.tracker.is_fresh(n, 0.15) for n in self.cfg["tracker"]["tools"]},
+                "rate_hz": self.cfg["tracker"]["pose_rate_hz"],
+                "fresh": self.tracker.is_fresh("instrument", 0.15),
+                "error": self.tracker.error,
+            },
+            "firmware": {
+                "fresh": link.is_fresh("SafetyState"),
+                "state": str(st.signals["State"]) if st else "no data",
+                "reason": str(st.signals["Reason"]) if st else "",
+                "latched": bool(st.signals["Latched"]) if st else False,
+                "permit": bool(st.signals["RunPermit"]) if st else False,
+                "uptime_ms": int(st.signals["UptimeMs"]) if st else 0,
+                "rejected": int(fs.signals["RejectedFrames"]) if fs else 0,
+                "fault_flags": int(fs.signals["FaultFlags"]) if fs else 0,
+                "mode": str(st.signals["Mode"]) if st else "",
+            },
+            "force": {
+                **({k.lower(): float(force.signals[k]) for k in ("Fx", "Fy", "Fz")} if force else {}),
+                "magnitude": float(force.signals["Magnitude"]) if force else 0.0,
+                "zone": str(force.signals["Zone"]) if force else "no data",
+                "profile": self.profile_name,
+                "eps_low_n": prof["eps_low_n"],
+                "eps_high_n": prof["eps_high_n"],
+            },
+            "pedals": {
+                "left": bool(ped.signals["LeftPressed"]) if ped else False,
+                "right": bool(ped.signals["RightPressed"]) if ped else False,
+                "left_presses": int(ped.signals["LeftPressCount"]) if ped else 0,
+                "right_presses": int(ped.signals["RightPressCount"]) if ped else 0,
+            },
+            "imu": {
+                "accel": [float(acc.signals[k]) for k in ("Ax", "Ay", "Az")] if acc else [0.0] * 3,
+                "gyro": [float(gyr.signals[k]) for k in ("Gx", "Gy", "Gz")] if gyr else [0.0] * 3,
+            },
+            "strategy": getattr(loop.policy, "strategy_dict", lambda: {})(),
+            "stats": {
+                "cycles": loop.stats.cycles,
+                "deadline_misses": loop.stats.deadline_misses,
+                "p99_compute_ms": 1000 * comp[int(0.99 * (len(comp) - 1))] if comp else 0.0,
+            },
+            "events": self._events[-50:],
+        }
+
+    def _limits(self) -> list[dict[str, Any]]:
+        """Every fixture's limit, with the hyperboloid split into its three constraints (their ratios k)."""
+        loop, out = self.loop, []
+        for f, lim in zip(self.fixtures.fixtures, loop.limits, strict=False):
+            parts = f.constraint_limits(loop.endoscope) if hasattr(f, "constraint_limits") and loop.endoscope else [lim]
+            out += [{"source": x.source, "layer": x.layer, "speed_mm_s": x.speed_mm_s, "ratio": x.ratio} for x in parts]
+        return out
+
+    def after_cycle(self) -> None:
+        for req in self.operator.pending():
+            self.handle(req)
+        now = time.monotonic()
+        for p in [p for p in self._acks if now > p.deadline]:
+            self._acks.remove(p)
+            p.reply({"ok": False, "reply": "no acknowledgement from the firmware"})
+            self.event("ack", f"timeout for frame {p.frame_id:#x}")
+        if now >= self._next_status:
+            self._next_status = now + 0.1
+            self.operator.publish(self.status())
+
+    def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
+        loop = self.loop
+        t0 = time.monotonic()
+        k = 0
+        while not should_stop() and (duration is None or time.monotonic() - t0 < duration):
+            loop.cycle()
+            self.after_cycle()
+            k += 1
+            delay = t0 + k * loop.period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -10 * loop.period:
+                t0 = time.monotonic() - k * loop.period
+
+    def close(self) -> None:
+        for f in (self.operator.close, self.loop.close, self.tracker.stop, self.robot.close, self.link.close):
+            try:
+                f()
+            except Exception as exc:
+                self.session.event("close_error", text=str(exc))
+
+
+def load_endpoints(path: str | Path) -> dict[str, Any]:
+    import json
+
+    return json.loads(Path(path).read_text())
