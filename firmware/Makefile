@@ -9,6 +9,9 @@ TOML := ../config/raess.toml
 
 B := build
 GEN := $(B)/gen
+LB := $(B)/lib
+CORE_SRC := $(addprefix src/,kalman.c debounce.c force.c safety.c e2e.c slcan.c)
+CORE_LIB := $(LB)/libraess_core.so
 # this checkout's host package, whatever the venv's editable install points at
 PYENV := PYTHONPATH=$(abspath ../host)$${PYTHONPATH:+:$$PYTHONPATH}
 
@@ -28,15 +31,21 @@ SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-po
 
 AVR_CC := avr-gcc
 AVR_MCU := atmega328p
-AVR_CFLAGS := $(WARN) -mmcu=$(AVR_MCU) -DF_CPU=16000000UL -Os -ffunction-sections -fdata-sections \
+# -flto -mcall-prologues and no inlining of small functions: ~3.5 KB less flash (the budget is 16 KB of the 32 KB, leaving the rest to a
+# bootloader and later features); the timing markers (hal_mark) do not depend on symbols
+AVR_OPT := -Os -flto -mcall-prologues -fno-inline-small-functions -mrelax -fno-move-loop-invariants -fno-tree-scev-cprop
+AVR_CFLAGS := $(WARN) -mmcu=$(AVR_MCU) -DF_CPU=16000000UL $(AVR_OPT) -ffunction-sections -fdata-sections \
               -Isrc -Ihal -I$(GEN)/avr -I$(GEN) -MMD -MP
-AVR_LDFLAGS := -mmcu=$(AVR_MCU) -Wl,--gc-sections
+AVR_LDFLAGS := -mmcu=$(AVR_MCU) $(AVR_OPT) -Wl,--gc-sections
+# budgets (issue "Firmware: adaptive Kalman ..."): flash <= 16 KB, static RAM <= 1 KB
+AVR_FLASH_MAX := 16384
+AVR_RAM_MAX := 1024
 
 FUZZ_CC := clang
 FUZZ_CFLAGS := $(WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(INC) \
                -Itests
 
-.PHONY: all native avr test fuzz gen clean
+.PHONY: all native avr test fuzz gen clean core-lib
 all: native
 
 # ---- generated code -------------------------------------------------------------------------
@@ -88,6 +97,10 @@ AVR_OBJ := $(patsubst %.c,$(AB)/%.o,$(APP_SRC) $(AVR_SRC)) $(AB)/gen/raess.o
 
 avr: $(AB)/raess-fw.hex
 	@avr-size -C --mcu=$(AVR_MCU) $(AB)/raess-fw.elf | grep -E 'Program|Data'
+	@set -- $$(avr-size $(AB)/raess-fw.elf | tail -1); \
+	  flash=$$(($$1 + $$2)); ram=$$(($$2 + $$3)); \
+	  if [ $$flash -gt $(AVR_FLASH_MAX) ] || [ $$ram -gt $(AVR_RAM_MAX) ]; then \
+	    echo "firmware: over budget: flash $$flash > $(AVR_FLASH_MAX) or static RAM $$ram > $(AVR_RAM_MAX)"; exit 1; fi
 $(AB)/raess-fw.hex: $(AB)/raess-fw.elf
 	avr-objcopy -O ihex -R .eeprom $< $@
 $(AB)/raess-fw.elf: $(AVR_OBJ)
@@ -106,7 +119,7 @@ $(AB)/gen/raess.o: $(GEN)/avr/raess.c
 TB := $(B)/test
 TEST_OBJ := $(patsubst %.c,$(TB)/%.o,$(APP_SRC) $(TEST_SRC)) $(TB)/gen/raess.o $(TB)/gen/raess_vectors.o
 
-test: $(TB)/raess-tests
+test: $(TB)/raess-tests $(CORE_LIB)
 	$(PYENV) $(PY) tools/check_config_header.py --config $(TOML) --header $(CONFIG_H)
 	$(TB)/raess-tests
 $(TB)/raess-tests: $(TEST_OBJ)
@@ -117,6 +130,17 @@ $(TB)/%.o: %.c $(GEN_C) $(CONFIG_H)
 $(TB)/gen/%.o: $(GEN)/%.c $(GEN_C) $(CONFIG_H)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) $(SAN) -O1 -Itests -c -o $@ $<
+
+# ---- the pure cores as a shared library, for the Python tests (firmware/tests/py, ctypes) ------------
+core-lib: $(CORE_LIB)
+$(CORE_LIB): $(patsubst %.c,$(LB)/%.o,$(CORE_SRC)) $(LB)/tests/lib/core_api.o
+	$(CC) -shared -o $@ $^
+$(LB)/src/%.o: src/%.c $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) $(NOFLOAT) -fPIC -c -o $@ $<
+$(LB)/tests/lib/%.o: tests/lib/%.c $(GEN_C) $(CONFIG_H)
+	@mkdir -p $(@D)
+	$(CC) $(NATIVE_CFLAGS) -fPIC -c -o $@ $<
 
 # ---- fuzzing --------------------------------------------------------------------------------
 FB := $(B)/fuzz

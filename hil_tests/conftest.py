@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import os
 import socket
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from raess.bus import Link, Received, open_bus
+from raess.bus import Link, open_bus
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
 from raess.session import Session
@@ -66,20 +66,3 @@ def fw_link(transport: str, tmp_path: Path) -> Iterator[tuple[FirmwareProcess, L
             session.close()
     finally:
         fw.stop()  # whatever failed above, never leave a firmware process behind
-
-
-def wait_for(link: Link, pred: Callable[[Received], bool], timeout: float, heartbeat: bool = True) -> Received:
-    """Poll until a received frame satisfies ``pred``, sending the host heartbeat at 50 Hz meanwhile."""
-    import time
-
-    deadline = time.monotonic() + timeout
-    next_hb = 0.0
-    while time.monotonic() < deadline:
-        now = time.monotonic()
-        if heartbeat and now >= next_hb:
-            link.send("HostHeartbeat", HostState="READY", HostUptimeMs=int(now * 1000) & 0xFFFFFFFF)
-            next_hb = now + 0.02
-        r = link.poll(0.005)
-        if isinstance(r, Received) and pred(r):
-            return r
-    raise AssertionError(f"no matching frame within {timeout} s")

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from hilkit import wait_for
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from raess import e2e
@@ -20,8 +21,6 @@ from raess.bus import Link, Received, open_bus
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
 from raess.protocol import load_dbc
-
-from conftest import wait_for
 
 pytestmark = pytest.mark.timeout(300)
 IDS = sorted(m.frame_id for m in load_dbc().messages)

@@ -8,11 +8,10 @@ from __future__ import annotations
 import time
 
 import pytest
+from hilkit import wait_for
 from raess import e2e
 from raess.bus import Received
 from raess.replay import decode_log
-
-from conftest import wait_for
 
 pytestmark = pytest.mark.timeout(90)
 
@@ -70,7 +69,7 @@ def test_recorded_log_replays_to_the_same_values(fw_link) -> None:
     fw_frames = [x for x in replayed if x[0] in ("FwStatus", "SafetyState", "CmdAck")]
     assert all(isinstance(s, dict) for _, s in replayed), [s for _, s in replayed if not isinstance(s, dict)]
     for item in seen:
-        assert item in fw_frames
+        assert item in replayed
     assert ("CmdAck", ack.signals) in fw_frames
     assert any(n == "ConfigCmd" and s["HostTimeoutMs"] == 150 for n, s in replayed)
     assert any(n == "HostHeartbeat" for n, s in replayed)

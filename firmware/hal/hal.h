@@ -55,6 +55,11 @@ bool hal_serial_write(const uint8_t *buf, uint16_t n);
 bool hal_can_read(hal_frame_t *f);
 bool hal_can_write(const hal_frame_t *f);
 
+/* Timing marker for cycle measurements (simavr: a GPIOR0 write the board runner watches; native: a
+ * no-op). The application marks what it is doing; HAL_MARK_IDLE when it goes back to waiting. */
+enum { HAL_MARK_IDLE = 0, HAL_MARK_TICK = 1, HAL_MARK_FILTER = 2, HAL_MARK_IMU_READ = 3 };
+void hal_mark(uint8_t m);
+
 /* HAL_FAULT_* bits seen since reset. */
 uint8_t hal_faults(void);
 

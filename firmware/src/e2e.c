@@ -88,7 +88,8 @@ e2e_sm_state_t e2e_sm_feed(e2e_sm_t *sm, const e2e_sm_cfg_t *cfg, e2e_status_t s
     if (sm->state == E2E_SM_NODATA && status == E2E_ERROR) {
         return E2E_SM_NODATA; /* garbage alone does not prove a sender exists */
     }
-    sm->hist[sm->head] = (uint8_t)status;
+    const uint8_t sh = (uint8_t)(2u * sm->head);
+    sm->hist = (sm->hist & ~((uint32_t)3u << sh)) | ((uint32_t)((uint8_t)status & 3u) << sh);
     sm->head = (uint8_t)((sm->head + 1u) % size);
     if (sm->count < size) {
         sm->count++;
@@ -97,9 +98,10 @@ e2e_sm_state_t e2e_sm_feed(e2e_sm_t *sm, const e2e_sm_cfg_t *cfg, e2e_status_t s
     uint8_t err = 0;
     for (uint8_t i = 0; i < sm->count; i++) {
         /* ERROR and WRONGSEQUENCE are errors (lost frames on a safety link), REPEATED neither */
-        if (sm->hist[i] == E2E_OK) {
+        const uint8_t h = (uint8_t)((sm->hist >> (2u * i)) & 3u);
+        if (h == E2E_OK) {
             ok++;
-        } else if (sm->hist[i] == E2E_ERROR || sm->hist[i] == E2E_WRONGSEQUENCE) {
+        } else if (h == E2E_ERROR || h == E2E_WRONGSEQUENCE) {
             err++;
         }
     }

@@ -47,7 +47,7 @@ typedef struct {
 } e2e_sm_cfg_t;
 
 typedef struct {
-    uint8_t hist[E2E_WINDOW_MAX]; /* ring of the last window_size statuses */
+    uint32_t hist; /* ring of the last window_size statuses, 2 bits each (RAM: 10 receivers on an AVR) */
     uint8_t head;
     uint8_t count;
     uint8_t state; /* e2e_sm_state_t */

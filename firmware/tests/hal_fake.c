@@ -9,7 +9,14 @@ static size_t g_rx_pos;
 static char g_tx[16384];
 static size_t g_tx_len;
 static int g_blocked;
-static uint16_t g_pins = 0xFFFFu;
+static uint16_t g_pins = 0xFFFFu; /* output levels */
+static uint16_t g_in = 0xFFFFu;   /* input levels */
+static uint16_t g_out_mask;
+static uint16_t g_adc[6];
+static uint8_t g_imu_data[14];
+static uint8_t g_imu_regs[128];
+static int g_imu_absent;
+static unsigned g_marks[8];
 
 void fake_reset(void)
 {
@@ -19,6 +26,56 @@ void fake_reset(void)
     g_tx[0] = 0;
     g_blocked = 0;
     g_pins = 0xFFFFu;
+    g_in = 0xFFFFu;
+    g_out_mask = 0;
+    for (int i = 0; i < 6; i++) {
+        g_adc[i] = 512;
+    }
+    memset(g_imu_data, 0, sizeof(g_imu_data));
+    memset(g_imu_regs, 0, sizeof(g_imu_regs));
+    memset(g_marks, 0, sizeof(g_marks));
+    g_imu_absent = 0;
+}
+
+void fake_set_adc(uint8_t ch, uint16_t counts)
+{
+    if (ch < 6) {
+        g_adc[ch] = counts;
+    }
+}
+
+void fake_set_input(uint8_t pin, uint8_t level)
+{
+    if (pin < 16) {
+        g_in = level ? (uint16_t)(g_in | (1u << pin)) : (uint16_t)(g_in & ~(1u << pin));
+    }
+}
+
+void fake_set_imu(const uint8_t regs[14])
+{
+    memcpy(g_imu_data, regs, sizeof(g_imu_data));
+}
+
+void fake_imu_absent(int absent)
+{
+    g_imu_absent = absent;
+}
+
+uint8_t fake_imu_reg(uint8_t reg)
+{
+    return g_imu_regs[reg & 0x7Fu];
+}
+
+unsigned fake_marks(uint8_t m)
+{
+    return m < 8 ? g_marks[m] : 0;
+}
+
+void hal_mark(uint8_t m)
+{
+    if (m < 8) {
+        g_marks[m]++;
+    }
 }
 
 void fake_set_millis(uint32_t ms)
@@ -71,19 +128,23 @@ uint32_t hal_millis(void)
 
 uint16_t hal_adc_read(uint8_t ch)
 {
-    (void)ch;
-    return 512;
+    return ch < 6 ? g_adc[ch] : 0;
 }
 
 void hal_pin_mode(uint8_t pin, uint8_t mode)
 {
-    (void)pin;
-    (void)mode;
+    if (pin < 16) {
+        g_out_mask = mode == HAL_OUTPUT ? (uint16_t)(g_out_mask | (1u << pin))
+                                        : (uint16_t)(g_out_mask & ~(1u << pin));
+    }
 }
 
 uint8_t hal_pin_read(uint8_t pin)
 {
-    return pin < 16 ? fake_pin(pin) : 0;
+    if (pin >= 16) {
+        return 0;
+    }
+    return (g_out_mask & (1u << pin)) ? fake_pin(pin) : (uint8_t)((g_in >> pin) & 1u);
 }
 
 void hal_pin_write(uint8_t pin, uint8_t level)
@@ -95,18 +156,24 @@ void hal_pin_write(uint8_t pin, uint8_t level)
 
 int hal_i2c_read(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n)
 {
-    (void)addr;
-    (void)reg;
-    memset(buf, 0, n);
+    if (addr != 0x68u || g_imu_absent) {
+        return -1;
+    }
+    for (uint8_t i = 0; i < n; i++) {
+        const unsigned r = ((unsigned)reg + i) & 0x7Fu;
+        buf[i] = (r >= 0x3Bu && r <= 0x48u) ? g_imu_data[r - 0x3Bu] : r == 0x75u ? 0x68u : g_imu_regs[r];
+    }
     return 0;
 }
 
 int hal_i2c_write(uint8_t addr, uint8_t reg, const uint8_t *buf, uint8_t n)
 {
-    (void)addr;
-    (void)reg;
-    (void)buf;
-    (void)n;
+    if (addr != 0x68u || g_imu_absent) {
+        return -1;
+    }
+    for (uint8_t i = 0; i < n; i++) {
+        g_imu_regs[((unsigned)reg + i) & 0x7Fu] = buf[i];
+    }
     return 0;
 }
 

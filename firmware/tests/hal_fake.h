@@ -1,5 +1,5 @@
-/* A scriptable HAL for unit tests and fuzzing: the test sets the clock and the received bytes, and
- * reads back what the application sent. */
+/* A scriptable HAL for unit tests and fuzzing: the test sets the clock, the received bytes and the
+ * sensor inputs (ADC, pins, IMU registers), and reads back what the application sent. */
 #ifndef RAESS_HAL_FAKE_H
 #define RAESS_HAL_FAKE_H
 
@@ -18,6 +18,17 @@ size_t fake_tx_len(void);
 void fake_tx_clear(void);
 /* Make hal_serial_write refuse (congested link). */
 void fake_tx_block(int blocked);
+/* Level of an output pin as last written. */
 uint8_t fake_pin(uint8_t pin);
+/* Inputs: ADC counts (default 512), input pin levels (default high: pedals released). */
+void fake_set_adc(uint8_t ch, uint16_t counts);
+void fake_set_input(uint8_t pin, uint8_t level);
+/* IMU at 0x68: the 14 data registers 0x3B..0x48; absent = NACK on every access. */
+void fake_set_imu(const uint8_t regs[14]);
+void fake_imu_absent(int absent);
+/* What was last written to IMU register reg. */
+uint8_t fake_imu_reg(uint8_t reg);
+/* Number of hal_mark(m) calls since reset. */
+unsigned fake_marks(uint8_t m);
 
 #endif /* RAESS_HAL_FAKE_H */

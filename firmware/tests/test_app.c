@@ -63,6 +63,14 @@ static uint8_t send_config(uint8_t param_id, int32_t value, int with_auth)
     cmd.pedal_debounce_ms = value; /* mux signals share the bits: any field of the slot does */
     cmd.force_eps_low = value;
     cmd.host_timeout_ms = value;
+    cmd.force_eps_high = value;
+    cmd.force_hysteresis = value;
+    cmd.imu_process_noise = value;
+    cmd.imu_meas_noise_init = value;
+    cmd.imu_meas_noise_min = value;
+    cmd.imu_forgetting = value;
+    cmd.imu_gate_sigma = value;
+    cmd.imu_gate_release = value;
     (void)raess_config_cmd_pack(d, &cmd, 8);
     const uint8_t c = host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
     if (with_auth) {
@@ -101,7 +109,11 @@ static void boots_into_latched_stop(void)
     CHECK(s.reason == RAESS_SAFETY_STATE_REASON_POWER_ON_CHOICE);
     CHECK(s.active_profile == RAESS_CFG_DEFAULT_PROFILE);
     CHECK(fake_pin(HAL_PIN_RUN_PERMIT) == 0);
-    CHECK(last_sent(RAESS_FW_STATUS_FRAME_ID, &f));
+    for (uint32_t t = 1; t < 10; t++) {
+        fake_set_millis(t);
+        loop();
+    }
+    CHECK(last_sent(RAESS_FW_STATUS_FRAME_ID, &f)); /* phase 9 ms of its period */
 }
 
 static void periods(void)
@@ -237,6 +249,208 @@ static void congested_link_drops_not_blocks(void)
     fake_tx_block(0);
 }
 
+static int get_safety(struct raess_safety_state_t *s)
+{
+    hal_frame_t f;
+    return last_sent(RAESS_SAFETY_STATE_FRAME_ID, &f) && raess_safety_state_unpack(s, f.data, 8) == 0;
+}
+
+static uint32_t g_t;
+
+static void tick(void)
+{
+    g_t++;
+    fake_set_millis(g_t);
+    if (g_t % 20u == 0) {
+        struct raess_host_heartbeat_t hb;
+        uint8_t d[8];
+        memset(&hb, 0, sizeof(hb));
+        hb.host_uptime_ms = g_t + 777u;
+        (void)raess_host_heartbeat_pack(d, &hb, 8);
+        (void)host_send(RAESS_HOST_HEARTBEAT_FRAME_ID, d, 0);
+    }
+    loop();
+}
+
+static uint8_t send_clear(uint8_t reason)
+{
+    struct raess_stop_clear_req_t c;
+    struct raess_stop_clear_auth_t a;
+    uint8_t d[8];
+    memset(&c, 0, sizeof(c));
+    c.clear_reason = reason;
+    (void)raess_stop_clear_req_pack(d, &c, 8);
+    const uint8_t counter = host_send(RAESS_STOP_CLEAR_REQ_FRAME_ID, d, 0);
+    memset(&a, 0, sizeof(a));
+    a.data_counter = counter;
+    (void)raess_stop_clear_auth_pack(d, &a, 8);
+    (void)host_send(RAESS_STOP_CLEAR_AUTH_FRAME_ID, d, 0);
+    fake_tx_clear();
+    tick();
+    struct raess_cmd_ack_t ack;
+    return get_ack(&ack) && ack.acked_id == RAESS_STOP_CLEAR_REQ_FRAME_ID ? ack.result : 0xFF;
+}
+
+static void start_running(void)
+{
+    start();
+    g_t = 0;
+    for (int i = 0; i < 60; i++) {
+        tick();
+    }
+}
+
+static void clear_then_force_stop_in_the_same_tick(void)
+{
+    start_running();
+    CHECK(send_clear(RAESS_SAFETY_STATE_REASON_POWER_ON_CHOICE) == RAESS_CMD_ACK_RESULT_OK_CHOICE);
+    CHECK(fake_pin(HAL_PIN_RUN_PERMIT) == 1);
+    tick();
+    fake_tx_clear();
+    fake_set_adc(1, 512 + 60); /* 4.7 N > eps_H of the default profile (mucosa, 3.56 N) */
+    tick();
+    CHECK(fake_pin(HAL_PIN_RUN_PERMIT) == 0);
+    struct raess_safety_state_t st;
+    CHECK(get_safety(&st));
+    CHECK(st.state == RAESS_SAFETY_STATE_STATE_STOP_CHOICE && st.reason == RAESS_SAFETY_STATE_REASON_FORCE_HIGH_CHOICE);
+    CHECK(st.uptime_ms == g_t && st.run_permit == 0);
+    CHECK(send_clear(RAESS_SAFETY_STATE_REASON_FORCE_HIGH_CHOICE) == RAESS_CMD_ACK_RESULT_REFUSED_UNSAFE_CHOICE);
+    fake_set_adc(1, 512);
+    tick();
+    CHECK(send_clear(RAESS_SAFETY_STATE_REASON_HOST_LOST_CHOICE) == RAESS_CMD_ACK_RESULT_WRONG_REASON_CHOICE);
+    CHECK(send_clear(RAESS_SAFETY_STATE_REASON_FORCE_HIGH_CHOICE) == RAESS_CMD_ACK_RESULT_OK_CHOICE);
+    CHECK(send_clear(RAESS_SAFETY_STATE_REASON_FORCE_HIGH_CHOICE) == RAESS_CMD_ACK_RESULT_NOT_LATCHED_CHOICE);
+    CHECK(fake_pin(HAL_PIN_RUN_PERMIT) == 1);
+}
+
+static void host_lost_stops(void)
+{
+    start_running();
+    CHECK(send_clear(RAESS_SAFETY_STATE_REASON_POWER_ON_CHOICE) == RAESS_CMD_ACK_RESULT_OK_CHOICE);
+    uint32_t t = 0;
+    for (; t < 150 && fake_pin(HAL_PIN_RUN_PERMIT); t++) {
+        g_t++;
+        fake_set_millis(g_t);
+        loop(); /* no heartbeats */
+    }
+    CHECK(t >= 80 && t <= 101);
+    CHECK(app_safety()->reason == RAESS_SAFETY_STATE_REASON_HOST_LOST_CHOICE);
+}
+
+static void operator_stop_request(void)
+{
+    start_running();
+    CHECK(send_clear(RAESS_SAFETY_STATE_REASON_POWER_ON_CHOICE) == RAESS_CMD_ACK_RESULT_OK_CHOICE);
+    uint8_t d[8] = {0};
+    (void)host_send(RAESS_STOP_REQUEST_FRAME_ID, d, 0);
+    tick();
+    CHECK(fake_pin(HAL_PIN_RUN_PERMIT) == 0);
+    CHECK(app_safety()->reason == RAESS_SAFETY_STATE_REASON_OPERATOR_STOP_CHOICE);
+}
+
+static void config_takes_effect_on_the_cores(void)
+{
+    start();
+    send_config(RAESS_CFG_IMU_GATE_SIGMA_ID, 250, 1);
+    loop();
+    CHECK(app_kalman_params()->gate2 == 250u * 250u);
+    send_config(RAESS_CFG_FORCE_EPS_HIGH_ID, 100000, 1); /* 10 N */
+    loop();
+    CHECK(app_force()->enter_stop == force_threshold_counts2(100000, RAESS_CFG_FORCE_ADC_FULL_SCALE_RAW));
+    send_config(RAESS_CFG_FORCE_EPS_LOW_ID, 200000, 1); /* above eps_H: refused */
+    loop();
+    struct raess_cmd_ack_t ack;
+    CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OUT_OF_RANGE_CHOICE);
+    send_config(RAESS_CFG_HOST_TIMEOUT_MS_ID, 300, 1);
+    loop();
+    CHECK(app_safety()->host.timeout_ms == 300);
+}
+
+static void profile_and_mode_commands(void)
+{
+    start();
+    struct raess_profile_cmd_t p;
+    struct raess_profile_auth_t a;
+    uint8_t d[8];
+    memset(&p, 0, sizeof(p));
+    p.profile_id = 1; /* ethmoidal sinus */
+    (void)raess_profile_cmd_pack(d, &p, 8);
+    uint8_t c = host_send(RAESS_PROFILE_CMD_FRAME_ID, d, 0);
+    memset(&a, 0, sizeof(a));
+    a.data_counter = c;
+    (void)raess_profile_auth_pack(d, &a, 8);
+    (void)host_send(RAESS_PROFILE_AUTH_FRAME_ID, d, 0);
+    loop();
+    struct raess_cmd_ack_t ack;
+    CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OK_CHOICE && app_profile() == 1);
+    CHECK(cfg_get(app_cfg(), RAESS_CFG_FORCE_EPS_HIGH_ID) == 260000);
+    p.profile_id = RAESS_CFG_TISSUE_COUNT;
+    (void)raess_profile_cmd_pack(d, &p, 8);
+    c = host_send(RAESS_PROFILE_CMD_FRAME_ID, d, 0);
+    a.data_counter = c;
+    (void)raess_profile_auth_pack(d, &a, 8);
+    (void)host_send(RAESS_PROFILE_AUTH_FRAME_ID, d, 0);
+    loop();
+    CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_UNKNOWN_PROFILE_CHOICE && app_profile() == 1);
+    struct raess_mode_cmd_t m;
+    struct raess_mode_auth_t ma;
+    memset(&m, 0, sizeof(m));
+    m.mode = 2;
+    (void)raess_mode_cmd_pack(d, &m, 8);
+    c = host_send(RAESS_MODE_CMD_FRAME_ID, d, 0);
+    memset(&ma, 0, sizeof(ma));
+    ma.data_counter = c;
+    (void)raess_mode_auth_pack(d, &ma, 8);
+    (void)host_send(RAESS_MODE_AUTH_FRAME_ID, d, 0);
+    loop();
+    CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OK_CHOICE && app_mode() == 2);
+    d[2] = 9; /* Mode 9: outside 0..3 */
+    c = host_send(RAESS_MODE_CMD_FRAME_ID, d, 0);
+    ma.data_counter = c;
+    (void)raess_mode_auth_pack(d, &ma, 8);
+    (void)host_send(RAESS_MODE_AUTH_FRAME_ID, d, 0);
+    loop();
+    CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_BAD_MODE_CHOICE && app_mode() == 2);
+}
+
+static void imu_is_configured_and_filtered(void)
+{
+    fake_reset();
+    uint8_t regs[14] = {0};
+    regs[4] = 0x20; /* accel z = 0x2000 = 8192 counts = 1 g */
+    fake_set_imu(regs);
+    setup();
+    CHECK(fake_imu_reg(APP_IMU_REG_ACCEL_CONFIG) == APP_IMU_ACCEL_FS);
+    CHECK(fake_imu_reg(APP_IMU_REG_GYRO_CONFIG) == APP_IMU_GYRO_FS);
+    CHECK((app_fault_flags() & APP_FAULT_IMU) == 0);
+    for (uint32_t t = 0; t < 200; t++) {
+        fake_set_millis(t);
+        loop();
+    }
+    CHECK(kalman_milli(app_kalman(2)) >= 9800 && kalman_milli(app_kalman(2)) <= 9813);
+    CHECK(fake_marks(HAL_MARK_FILTER) == 3u * 40u);
+    fake_reset();
+    fake_imu_absent(1);
+    setup();
+    CHECK(app_fault_flags() & APP_FAULT_IMU);
+}
+
+static void pedal_press_is_reported(void)
+{
+    start();
+    fake_tx_clear();
+    fake_set_input(HAL_PIN_PEDAL_LEFT, 0); /* pressed: pulled low */
+    for (uint32_t t = 1; t <= 25; t++) {
+        fake_set_millis(t);
+        loop();
+    }
+    CHECK(app_pedal(0)->level == 1 && app_pedal(0)->presses == 1);
+    hal_frame_t f;
+    struct raess_pedals_t pd;
+    CHECK(last_sent(RAESS_PEDALS_FRAME_ID, &f) && raess_pedals_unpack(&pd, f.data, 8) == 0);
+    CHECK(pd.left_pressed == 1 && pd.left_press_count == 1);
+}
+
 void suite_app(void)
 {
     RUN(boots_into_latched_stop);
@@ -249,4 +463,11 @@ void suite_app(void)
     RUN(rejects_are_counted);
     RUN(slcan_answers);
     RUN(congested_link_drops_not_blocks);
+    RUN(clear_then_force_stop_in_the_same_tick);
+    RUN(host_lost_stops);
+    RUN(operator_stop_request);
+    RUN(config_takes_effect_on_the_cores);
+    RUN(profile_and_mode_commands);
+    RUN(imu_is_configured_and_filtered);
+    RUN(pedal_press_is_reported);
 }

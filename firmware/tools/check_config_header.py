@@ -33,6 +33,7 @@ def main() -> int:
         "RAESS_CFG_IMU_GATE_RELEASE": toml["firmware"]["imu"]["gate_release"],
         "RAESS_CFG_FORCE_HYSTERESIS": round(toml["firmware"]["force"]["hysteresis_n"] / 0.0001),
         "RAESS_CFG_TISSUE_COUNT": len(toml["tissue"]),
+        "RAESS_CFG_FORCE_ADC_FULL_SCALE_RAW": round(toml["firmware"]["force"]["adc_full_scale_n"] / 0.0001),
     }
     for k in ("window_size", "min_ok_init", "min_ok_invalid", "max_error_valid", "max_delta_counter"):
         expect[f"RAESS_CFG_E2E_{k.upper()}"] = toml["e2e"][k]

@@ -275,6 +275,11 @@ int hal_i2c_write(uint8_t addr, uint8_t reg, const uint8_t *buf, uint8_t n)
     return rc;
 }
 
+void hal_mark(uint8_t m)
+{
+    GPIOR0 = m; /* the simavr board runner times the application by these writes */
+}
+
 uint8_t hal_faults(void)
 {
     return 0;

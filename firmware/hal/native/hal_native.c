@@ -436,6 +436,11 @@ uint16_t hal_adc_read(uint8_t ch)
 }
 
 #define IMU_ADDR 0x68u
+#define IMU_REG_WHO_AM_I 0x75u
+
+/* The IMU's other registers (configuration: PWR_MGMT_1, ACCEL_CONFIG, GYRO_CONFIG, ...) read back what
+ * was written; the data registers 0x3B..0x48 come from sim-I/O INPUTS. */
+static uint8_t g_imu_cfg[128];
 
 int hal_i2c_read(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n)
 {
@@ -443,13 +448,13 @@ int hal_i2c_read(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n)
         return -1; /* nobody answers that address */
     }
     for (uint8_t i = 0; i < n; i++) {
-        const unsigned r = (unsigned)reg + i;
+        const unsigned r = ((unsigned)reg + i) & 0x7Fu;
         if (r >= 0x3Bu && r <= 0x48u) {
             buf[i] = g_imu[r - 0x3Bu];
-        } else if (r == 0x75u) {
-            buf[i] = 0x68; /* WHO_AM_I */
+        } else if (r == IMU_REG_WHO_AM_I) {
+            buf[i] = 0x68;
         } else {
-            buf[i] = 0;
+            buf[i] = g_imu_cfg[r];
         }
     }
     return 0;
@@ -457,10 +462,18 @@ int hal_i2c_read(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n)
 
 int hal_i2c_write(uint8_t addr, uint8_t reg, const uint8_t *buf, uint8_t n)
 {
-    (void)reg;
-    (void)buf;
-    (void)n;
-    return addr == IMU_ADDR ? 0 : -1; /* configuration writes are accepted and have no effect */
+    if (addr != IMU_ADDR) {
+        return -1;
+    }
+    for (uint8_t i = 0; i < n; i++) {
+        g_imu_cfg[((unsigned)reg + i) & 0x7Fu] = buf[i]; /* accepted; no effect on the data */
+    }
+    return 0;
+}
+
+void hal_mark(uint8_t m)
+{
+    (void)m; /* natively the benchmark times the cores directly (firmware/tests/py/bench_filter.py) */
 }
 
 uint8_t hal_faults(void)

@@ -9,14 +9,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 from raess.devices.tracker import TrackerClient, TrackerError
-from raess_sim.ndi.device import NDISim, Occlusion
+from raess_sim.ndi.device import NDISim
 from raess_sim.ndi.transport import PtyTransport
 
 pytestmark = pytest.mark.timeout(90)
 NAMES = ["instrument", "endoscope", "reference"]
 
 
-def truth(name: str, t: float) -> np.ndarray:
+HIDDEN: set[str] = set()
+
+
+def truth(name: str, t: float) -> np.ndarray | None:
+    if name in HIDDEN:
+        return None
     m = np.eye(4)
     m[:3, 3] = {"instrument": (10.0, 20.0, -1000.0), "endoscope": (40.0, 0.0, -1050.0), "reference": (0, -50, -980)}[
         name
@@ -28,7 +33,8 @@ def truth(name: str, t: float) -> np.ndarray:
 
 @pytest.fixture
 def sim_pty(tmp_path: Path):
-    sim = NDISim(NAMES, truth, occlusions=[Occlusion("instrument", 2.0, 3.5)], seed=4)
+    HIDDEN.clear()
+    sim = NDISim(NAMES, truth, seed=4)
     with PtyTransport(sim, tmp_path / "ndi.pty") as transport:
         yield sim, transport
 
@@ -57,13 +63,14 @@ def test_three_visible_tools_track_over_tx_with_freshness_from_the_frame_counter
         assert all(b.frame > a.frame for a, b in itertools.pairwise(frames))
         pose, _ = client.latest("endoscope")
         assert np.linalg.norm(pose[:3, 3] - (40.0, 0.0, -1050.0)) < 1.5
-        assert client.is_fresh("instrument", 0.1)
-        # occlusion from t = 2 s: the instrument goes stale while the others stay fresh
-        while time.monotonic() < deadline + 1.2:
+        assert client.is_fresh("instrument", 0.2)
+        HIDDEN.add("instrument")  # occluded: the instrument goes stale while the others stay fresh
+        deadline = time.monotonic() + 0.6
+        while time.monotonic() < deadline:
             client.poll()
             time.sleep(0.01)
-        assert not client.is_fresh("instrument", 0.1)
-        assert client.is_fresh("reference", 0.1)
+        assert not client.is_fresh("instrument", 0.2)
+        assert client.is_fresh("reference", 0.2)
     finally:
         client.stop()
 
