@@ -188,7 +188,7 @@ class ControlLoop:
         self.limit, self.limits, self.endoscope = ev.limit, ev.limits, state
         v = np.zeros(3)
         if mode is Mode.FOLLOW:
-            target = self.policy.target(self.estimate.position(now), axis, tip)
+            target = self.policy.target(self.estimate.position(now), self._instrument_rot[:, 2], tip)
             if target is not None:
                 v = self.policy.velocity(target - tip, ev.limit.speed_mm_s)
         elif mode is Mode.CLEANING:
