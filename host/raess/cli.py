@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
 
 from raess import __doc__ as package_doc
 
@@ -103,6 +105,26 @@ def _sim_module(name: str):
     return importlib.import_module(name)
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from raess.scenarios.runner import run_scenario
+
+    out = run_scenario(args.scenario, Path(args.report) if args.report else None, args.quick, args.session_root)
+    print(f"report: {out}")
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from raess.scenarios.report import ReportError, make_report
+
+    try:
+        summary = make_report(Path(args.session), Path(args.out or Path(args.session) / "report"))
+    except (ReportError, OSError) as exc:
+        print(f"raess report: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="raess", description=(package_doc or "").strip())
     sub = ap.add_subparsers(dest="command", required=True)
@@ -130,6 +152,19 @@ def build_parser() -> argparse.ArgumentParser:
         sp = sim.add_parser(name, help=text)
         _sim_module(module).add_arguments(sp)
         sp.set_defaults(func=_sim_module(module).run)
+
+    from raess.scenarios.runner import SCENARIOS
+
+    runp = sub.add_parser("run", help="run a paper scenario on the simulated OR, headless, and report it")
+    runp.add_argument("--scenario", choices=sorted(SCENARIOS), required=True)
+    runp.add_argument("--report", default=None, help="report directory (default: SESSION/report)")
+    runp.add_argument("--quick", action="store_true", help="the short form (CI)")
+    runp.add_argument("--session-root", default="sessions")
+    runp.set_defaults(func=cmd_run)
+    rep2 = sub.add_parser("report", help="compute a scenario report from a recorded session")
+    rep2.add_argument("session")
+    rep2.add_argument("--out", default=None)
+    rep2.set_defaults(func=cmd_report)
 
     bench = sub.add_parser("bench", help="benchmarks with ratios against baselines (make bench)")
     bench.add_argument("names", nargs="*", help="which benchmarks (default: all)")

@@ -94,6 +94,8 @@ class ControlLoop:
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
+    _ref_mm: np.ndarray | None = None  # the commanded reference the servo follows (integrated velocity)
+    max_ref_lead_mm: float = 5.0  # the reference may lead the measured tip by this much, no more
     _commands: Any = None
     frame_hooks: list[Callable[[Received], None]] = field(default_factory=list)
 
@@ -187,14 +189,20 @@ class ControlLoop:
         ev = self.fixtures.evaluate(state)
         self.limit, self.limits, self.endoscope = ev.limit, ev.limits, state
         v = np.zeros(3)
-        if mode is Mode.FOLLOW:
-            target = self.policy.target(self.estimate.position(now), self._instrument_rot[:, 2], tip)
+        moving = mode in (Mode.FOLLOW, Mode.CLEANING)
+        if not moving or self._ref_mm is None or np.linalg.norm(self._ref_mm - tip) > self.max_ref_lead_mm:
+            self._ref_mm = tip.copy()  # (re)engage from where the robot is, never from a stale reference
+        ref = self._ref_mm
+        target = None
+        instrument = self.estimate.position(now) if self.estimate.ready else None
+        if mode is Mode.FOLLOW and instrument is not None:
+            target = self.policy.target(instrument, self._instrument_rot[:, 2], tip)
             if target is not None:
-                v = self.policy.velocity(target - tip, ev.limit.speed_mm_s)
+                v = self.policy.velocity(target - ref, ev.limit.speed_mm_s)
         elif mode is Mode.CLEANING:
             if self.cleaning is None:
                 self.cleaning = LensCleaning(tip, -self.nasal_axis, **self._cleaning_args())
-            v = self.cleaning.velocity(tip, self.period, ev.limit.speed_mm_s)
+            v = self.cleaning.velocity(ref, self.period, ev.limit.speed_mm_s)
         if mode in (Mode.FOLLOW, Mode.CLEANING):
             v = self.fixtures.constrain(state, v)
             speed = float(np.linalg.norm(v))
@@ -202,14 +210,18 @@ class ControlLoop:
                 v = v * (ev.limit.speed_mm_s / speed)
             elif ev.limit.speed_mm_s <= 0:
                 v = np.zeros(3)
+            self._ref_mm = ref + v * self.period
             pose = robot.tcp_pose.copy()
-            pose[:3] = (tip + v * self.period) / 1000.0
+            pose[:3] = self._ref_mm / 1000.0
             self.robot.servo_l(
                 pose, self.period, self.cfg["robot"]["servo_lookahead_s"], self.cfg["robot"]["servo_gain"]
             )
             self._holding = False
             self._record({"cmd": "servoL", "pose": pose.round(6).tolist(), "v_mm_s": v.round(3).tolist(),
-                          "allowed": ev.limit.speed_mm_s, "by": ev.limit.source, "layer": ev.limit.layer})  # fmt: skip
+                          "allowed": ev.limit.speed_mm_s, "by": ev.limit.source, "layer": ev.limit.layer,
+                          "tip": tip.round(3).tolist(),
+                          "target": None if target is None else np.round(target, 3).tolist(),
+                          "instrument": None if instrument is None else np.round(instrument, 3).tolist()})  # fmt: skip
         elif not self._holding:
             self.robot.hold()
             self._holding = True

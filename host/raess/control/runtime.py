@@ -36,23 +36,18 @@ class PendingAck:
     on_ok: Callable[[], None] | None = None
 
 
-class HostRuntime:
-    def __init__(
-        self,
-        cfg: Config,
-        endpoints: dict[str, Any],
-        session: Session,
-        *,
-        registration: np.ndarray,
-        fixtures: FixtureSet,
-        policy: TargetPolicy,
-        romfiles: list[str],
-        nasal_axis: np.ndarray | None = None,
-    ) -> None:
-        self.cfg = cfg
-        self.session = session
-        self.link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
-        self.robot = RobotClient(endpoints["robot"]["host"])
+@dataclass
+class Devices:
+    """The host's connections: firmware bus, robot, tracker."""
+
+    link: Link
+    robot: RobotClient
+    tracker: TrackerClient
+
+    @classmethod
+    def open(cls, cfg: Config, endpoints: dict[str, Any], session: Session, romfiles: list[str]) -> Devices:
+        link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
+        robot = RobotClient(endpoints["robot"]["host"])
         trk = endpoints["tracker"]
         tracker_cfg: dict[str, Any] = {"romfiles": romfiles}
         if "pty" in trk:
@@ -60,7 +55,25 @@ class HostRuntime:
         else:
             host, port = trk["tcp"].rsplit(":", 1)
             tracker_cfg |= {"tracker type": "vega", "ip address": host, "port": int(port)}
-        self.tracker = TrackerClient(tracker_cfg, list(cfg["tracker"]["tools"])).start()
+        tracker = TrackerClient(tracker_cfg, list(cfg["tracker"]["tools"])).start()
+        return cls(link, robot, tracker)
+
+
+class HostRuntime:
+    def __init__(
+        self,
+        cfg: Config,
+        devices: Devices,
+        session: Session,
+        *,
+        registration: np.ndarray,
+        fixtures: FixtureSet,
+        policy: TargetPolicy,
+        nasal_axis: np.ndarray | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.session = session
+        self.link, self.robot, self.tracker = devices.link, devices.robot, devices.tracker
         self.fixtures = fixtures
         self.force_fixture = next((f for f in fixtures.fixtures if isinstance(f, ForceFixture)), None)
         self.profile_name = cfg["firmware"]["default_profile"]

@@ -43,8 +43,35 @@ def reach_nostril(o: np.ndarray, n: np.ndarray, seed: int = 1) -> HandTrajectory
     )
 
 
+def wander(o: np.ndarray, n: np.ndarray, seed: int = 1) -> HandTrajectory:
+    """Free-space hand motion 20-45 mm in front of the nostril (paper 1 Fig. 10 / Table 4 tracking runs)."""
+    side = _frame(n)
+    other = np.cross(n, side)
+    rng = np.random.default_rng(seed)
+    pts = [Waypoint(0.0, _along(o, n, side, -35.0, 0.0))]
+    for k in range(1, 13):
+        p = o - rng.uniform(20.0, 45.0) * n + rng.uniform(-15, 15) * side + rng.uniform(-15, 15) * other
+        pts.append(Waypoint(2.5 * k, tuple(float(v) for v in p)))
+    return HandTrajectory(pts, Tremor(0.3, seed=seed))
+
+
+def trace_rim(o: np.ndarray, n: np.ndarray, seed: int = 1) -> HandTrajectory:
+    """The surgeon touches the nostril rim with the instrument tip, once around (key points for eq. 1)."""
+    side = _frame(n)
+    other = np.cross(n, side)
+    r = 6.0  # the phantom's nostril radius (NasalPhantom default)
+    pts = [Waypoint(0.0, _along(o, n, side, 5.0, 0.0))]
+    for k in range(13):
+        a = 2 * np.pi * k / 12
+        p = o + r * (np.cos(a) * side + np.sin(a) * other)
+        pts.append(Waypoint(1.0 + 0.4 * k, tuple(float(v) for v in p)))
+    return HandTrajectory(pts, None)
+
+
 SCENARIOS: dict[str, Callable[[np.ndarray, np.ndarray, int], HandTrajectory]] = {
     "idle": idle,
     "explore": explore,
     "reach-nostril": reach_nostril,
+    "trace-rim": trace_rim,
+    "wander": wander,
 }

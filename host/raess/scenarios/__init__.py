@@ -1,0 +1,1 @@
+"""Scenarios on the whole simulated OR (paper 1's experiments) and their reports."""
