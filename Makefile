@@ -59,7 +59,7 @@ bench: bootstrap firmware-native
 	$(PY) -m raess bench
 
 lock:
-	python3 -m venv /tmp/raess-lock && /tmp/raess-lock/bin/pip install -q -r requirements.in \
+	rm -rf /tmp/raess-lock && python3 -m venv /tmp/raess-lock && /tmp/raess-lock/bin/pip install -q -r requirements.in \
 	  && { echo '# Pinned lock of requirements.in (make lock regenerates it).'; /tmp/raess-lock/bin/pip freeze; } > requirements.txt
 
 clean:

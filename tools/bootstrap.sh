@@ -40,14 +40,22 @@ fi
 py=${PYTHON:-python3}
 "$py" -c 'import sys; sys.exit(0 if sys.version_info[:2] >= (3, 11) else 1)' \
   || { log "Python >= 3.11 needed, $py is $("$py" --version 2>&1)"; exit 1; }
-stamp_src=$(cat requirements.txt host/pyproject.toml sim/pyproject.toml | sha256sum | cut -c1-16)
+# the stamp covers the pins, both packages' build files and the C++ sources of host/ (its compiled planning
+# core); after the first build, `editable.rebuild` also rebuilds that core on import when its sources change
+stamp_src=$( { cat requirements.txt host/pyproject.toml host/CMakeLists.txt sim/pyproject.toml;
+  find host/cpp -type f \( -name '*.cpp' -o -name '*.hpp' -o -name '*.h' \) -print0 | sort -z | xargs -0 cat; } \
+  | sha256sum | cut -c1-16)
 stamp=.venv/.raess-stamp-$stamp_src
 if [[ ! -f $stamp ]]; then
   log "setting up .venv (pinned requirements.txt)"
   [[ -x .venv/bin/python ]] || "$py" -m venv .venv
   .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip==24.3.1
   .venv/bin/python -m pip install -q --disable-pip-version-check -r requirements.txt
-  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps -e host -e sim
+  # host/ builds a C++ extension with scikit-build-core: non-isolated (its build tools are pinned in
+  # requirements.txt and so already in .venv) so that the editable install can rebuild it on import
+  CMAKE_BUILD_PARALLEL_LEVEL=2 .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps \
+    --no-build-isolation -e host
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps -e sim
   rm -f .venv/.raess-stamp-*
   touch "$stamp"
 fi

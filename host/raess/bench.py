@@ -130,7 +130,32 @@ def bench_rtde(seconds: float = 4.0) -> list[str]:
     ]
 
 
+def bench_planning() -> list[str]:
+    """Paper 2's A* core against dijkstra3d and scikit-image on the InVesalius CT (quick form)."""
+    from raess.planning.bench import main as planning_main
+
+    return planning_main(quick=True)
+
+
+def bench_filter() -> list[str]:
+    """The firmware's fixed-point adaptive Kalman step (native) against filterpy's step."""
+    import importlib.util
+
+    from raess import paths
+
+    spec = importlib.util.spec_from_file_location(
+        "bench_filter", paths.repo_root() / "firmware/tests/py/bench_filter.py"
+    )
+    assert spec and spec.loader
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.main()
+    return list(out) if out else []
+
+
 BENCHES: dict[str, Callable[[], list[str]]] = {
+    "planning": bench_planning,
+    "filter": bench_filter,
     "e2e": bench_e2e,
     "codec": bench_codec,
     "config-rtt": bench_config_rtt,

@@ -166,6 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
     rep2.add_argument("--out", default=None)
     rep2.set_defaults(func=cmd_report)
 
+    plan = sub.add_parser("plan", help="plan an endoscope path on a CT (paper 2) and render the fly-through")
+    _sim_module("raess.planning.cli").add_arguments(plan)
+    plan.set_defaults(func=_sim_module("raess.planning.cli").run)
+    console = sub.add_parser("console", help="the operator console (terminal UI) on a running host")
+    _sim_module("raess.console.cli").add_arguments(console)
+    console.set_defaults(func=_sim_module("raess.console.cli").run)
+
     bench = sub.add_parser("bench", help="benchmarks with ratios against baselines (make bench)")
     bench.add_argument("names", nargs="*", help="which benchmarks (default: all)")
     bench.set_defaults(func=cmd_bench)
