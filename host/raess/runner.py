@@ -1,10 +1,9 @@
-"""``raess run-or`` (``make run``): bring up the simulated operating room and watch it.
+"""``raess run-or`` (``make run``): the simulated operating room with the operator console.
 
-Starts the world process (``raess sim all``: UR5, NDI tracker, firmware, sim-I/O) in the session
-directory, connects the host's bus link to the firmware it announces in ``endpoints.json``, sends the
-host heartbeat, and prints the safety state, the run permit and the robot's safety status once a second.
-On a terminal it runs until Ctrl-C; otherwise for ``--duration`` seconds (default 5). The operator
-console takes this place when it lands. Closing stops everything it started.
+On a terminal: the world process (``raess sim all``: UR5, NDI tracker, firmware, sim-I/O), the host
+process (``raess.host_process``: registration, nostril fit, control loop, operator socket) and the
+console in the foreground; quitting the console stops everything it started. Without a terminal (or with
+``--duration``) it runs the default scenario headless and writes its report instead.
 """
 
 from __future__ import annotations
@@ -16,8 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-from raess.bus import Link, open_bus
-from raess.config import load_config
 from raess.session import Session
 
 
@@ -55,45 +52,46 @@ class WorldHandle:
 
 
 def run_or(duration: float | None, session_root: str) -> int:
-    from raess_sim.world.control import ControlClient
+    """The main job: on a terminal, the simulated OR with the operator console; otherwise the default
+    scenario headless, with its report."""
+    if not sys.stdout.isatty() or duration is not None:
+        from raess.scenarios.runner import run_scenario
 
-    cfg = load_config()
+        out = run_scenario(
+            DEFAULT_SCENARIO, None, quick=duration is not None and duration < 30, session_root=session_root
+        )
+        print(f"no terminal: ran the {DEFAULT_SCENARIO!r} scenario headless; report in {out}")
+        return 0
+    from raess.console.app import ConsoleApp
+
     session = Session.create(session_root)
-    if duration is None and not sys.stdout.isatty():
-        duration = 5.0
     world = WorldHandle(session.dir / "world")
-    ctl = ControlClient(world.endpoints["control"])
-    link = Link(open_bus(world.endpoints["firmware"]["bus"]), cfg, session=session)
-    session.event("run_started", endpoints=world.endpoints)
-    print(f"simulated OR up: {world.endpoints['run_dir']}/endpoints.json", flush=True)
-    t0 = time.monotonic()
-    next_hb = next_print = t0
+    host_log = open(session.dir / "host.log", "w")  # noqa: SIM115
+    host = subprocess.Popen(
+        [sys.executable, "-m", "raess.host_process", str(session.dir / "world" / "endpoints.json"), str(session.dir)],
+        stdout=host_log, stderr=subprocess.STDOUT,
+    )  # fmt: skip
+    sock = session.dir / "host.sock"
+    print("starting the simulated OR: world up; the host is registering the tracker and fitting the nostril ...")
     try:
-        while duration is None or time.monotonic() - t0 < duration:
-            now = time.monotonic()
-            if now >= next_hb:
-                link.send("HostHeartbeat", HostState="READY", HostUptimeMs=int((now - t0) * 1000))
-                next_hb += 1.0 / 50
-            while link.poll(0.0) is not None:
-                pass
-            if now >= next_print:
-                st, status = link.latest("SafetyState"), ctl.call("status")
-                safety = f"{st.signals['State']}/{st.signals['Reason']}" if st else "no data"
-                print(
-                    f"t={now - t0:6.1f}s firmware={safety} fresh={link.is_fresh('SafetyState')} "
-                    f"permit={status['permit']} robot_safety_bits={status['safety_status_bits']:#x} "
-                    f"force={status['force_n']} N",
-                    flush=True,
-                )
-                next_print += 1.0
-            time.sleep(0.002)
-    except KeyboardInterrupt:
-        pass
+        deadline = time.monotonic() + 120
+        while not sock.exists():
+            if host.poll() is not None or time.monotonic() > deadline:
+                raise WorldError(f"the host did not come up; see {host_log.name}")
+            time.sleep(0.2)
+        ConsoleApp(str(sock), world_control=world.endpoints["control"]).run()
     finally:
-        link.close()
-        ctl.close()
-        code = world.stop()
-        session.event("run_stopped", world_exit=code)
+        if host.poll() is None:
+            host.send_signal(signal.SIGTERM)
+            try:
+                host.wait(20)
+            except subprocess.TimeoutExpired:
+                host.kill()
+        host_log.close()
+        world.stop()
         session.close()
     print(f"session recorded to {session.dir}")
     return 0
+
+
+DEFAULT_SCENARIO = "tracking"

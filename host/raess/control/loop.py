@@ -251,9 +251,9 @@ class ControlLoop:
             self.cycle()
             k += 1
             delay = t0 + k * self.period - self.clock()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -10 * self.period:
+            # always sleep a little: under SCHED_FIFO a loop that never sleeps would starve the machine
+            time.sleep(max(delay, 0.0002))
+            if delay < -10 * self.period:
                 t0 = self.clock() - k * self.period  # far behind: resynchronise rather than burst
         return self.stats
 

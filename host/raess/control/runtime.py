@@ -255,6 +255,9 @@ class HostRuntime:
             self.operator.publish(self.status())
 
     def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
+        from raess.realtime import try_realtime
+
+        self.event("scheduling", try_realtime())
         loop = self.loop
         t0 = time.monotonic()
         k = 0
@@ -263,9 +266,9 @@ class HostRuntime:
             self.after_cycle()
             k += 1
             delay = t0 + k * loop.period - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -10 * loop.period:
+            # always sleep a little: under SCHED_FIFO a loop that never sleeps would starve the machine
+            time.sleep(max(delay, 0.0002))
+            if delay < -10 * loop.period:
                 t0 = time.monotonic() - k * loop.period
 
     def close(self) -> None:

@@ -9,13 +9,14 @@ is computed afterwards from the session directory alone (:mod:`raess.scenarios.r
 from __future__ import annotations
 
 import contextlib
-import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from raess.config import load_config
+from raess.config import Config, load_config
 from raess.control.runtime import Devices, HostRuntime
 from raess.fixtures import FixtureSet
 from raess.fixtures.factory import build_fixtures
@@ -57,6 +58,58 @@ def make_roms(directory: Path, tools: list[str]) -> list[str]:
     return out
 
 
+def prepare_host(cfg, endpoints: dict, session: Session, ctl, quick: bool, log=print) -> HostRuntime:
+    """What a host does before it follows: clear the power-on stop, register (hand-eye), fit the nostril.
+
+    ``ctl`` is the world's control socket (the simulated surgeon traces the rim); with real devices the
+    surgeon does it by hand while the same code records.
+    """
+    devices = Devices.open(cfg, endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
+    try:
+        return _prepare(cfg, devices, session, ctl, quick, log)
+    except BaseException:
+        for f in (devices.tracker.stop, devices.robot.close, devices.link.close):
+            with contextlib.suppress(Exception):
+                f()
+        raise
+
+
+def _prepare(
+    cfg: Config, devices: Devices, session: Session, ctl: Any, quick: bool, log: Callable[[str], None]
+) -> HostRuntime:
+    svc = Service(devices.link, devices.robot, devices.tracker)
+    log("clearing the firmware's power-on stop")
+    svc.clear_power_on_stop()
+    log("registering tracker to robot (hand-eye)")
+    reg = register_tracker(svc, n_poses=8 if quick else 12)
+    reg.save(session.dir / "registration.json")
+    session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
+    log(f"registration FRE {reg.fre_mm:.3f} mm; tracing the nostril rim")
+    ctl.call("scenario", name="trace-rim")
+    pts = collect_rim(svc, reg.robot_from_tracker, 6.5)
+    from raess.geometry import rotvec_to_matrix
+
+    tcp = devices.robot.read().tcp_pose  # the scope points into the nose during the procedure
+    into_nose = rotvec_to_matrix(tcp[3:]) @ np.array([0.0, 0.0, 1.0])
+    with svc.keepalive():
+        circle = fit_nostril(pts, into_nose)
+        session.event("nostril", centre_mm=circle.center_mm.tolist(), radius_mm=circle.radius_mm,
+                      normal=circle.normal.tolist(), rms_mm=circle.rms_mm)  # fmt: skip
+        fixtures: FixtureSet = build_fixtures(cfg, circle)
+        period = 1 / 125 if cfg["robot"]["controller"].startswith("3") else 1 / 500
+        policy = FollowPolicy(strategy_from_config(cfg["tracking"]), BandPassGate.from_config(cfg["tracking"]),
+                              period, circle.center_mm, circle.normal)  # fmt: skip
+        return HostRuntime(cfg, devices, session, registration=reg.robot_from_tracker, fixtures=fixtures,
+                           policy=policy, nasal_axis=circle.normal)  # fmt: skip
+
+
+def close_runtime(runtime: HostRuntime) -> None:
+    for f in (runtime.operator.close, runtime.loop.close, runtime.tracker.stop, runtime.robot.close,
+              runtime.link.close):  # fmt: skip
+        with contextlib.suppress(Exception):  # reach every device
+            f()
+
+
 def run_scenario(name: str, report_dir: Path | None, quick: bool, session_root: str = "sessions") -> Path:
     from raess_sim.world.control import ControlClient
 
@@ -66,55 +119,28 @@ def run_scenario(name: str, report_dir: Path | None, quick: bool, session_root: 
     session.event("scenario", name=name, quick=quick)
     world = WorldHandle(session.dir / "world")
     ctl = ControlClient(world.endpoints["control"])
-    devices = None
+    runtime = None
     try:
-        devices = Devices.open(cfg, world.endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
-        svc = Service(devices.link, devices.robot, devices.tracker)
-        print(f"[{name}] clearing the firmware's power-on stop", flush=True)
-        svc.clear_power_on_stop()
-        print(f"[{name}] registering tracker to robot (hand-eye)", flush=True)
-        reg = register_tracker(svc, n_poses=8 if quick else 12)
-        reg.save(session.dir / "registration.json")
-        session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
-        print(f"[{name}] registration FRE {reg.fre_mm:.3f} mm; tracing the nostril rim", flush=True)
-        ctl.call("scenario", name="trace-rim")
-        pts = collect_rim(svc, reg.robot_from_tracker, 6.5)
-        scope_axis = devices.robot.read().tcp_pose  # the scope points into the nose during the procedure
-        from raess.geometry import rotvec_to_matrix
-
-        into_nose = rotvec_to_matrix(scope_axis[3:]) @ np.array([0.0, 0.0, 1.0])
-        with svc.keepalive():
-            circle = fit_nostril(pts, into_nose)
-            session.event("nostril", centre_mm=circle.center_mm.tolist(), radius_mm=circle.radius_mm,
-                          normal=circle.normal.tolist(), rms_mm=circle.rms_mm)  # fmt: skip
-            fixtures: FixtureSet = build_fixtures(cfg, circle)
-            period = 1 / 125 if cfg["robot"]["controller"].startswith("3") else 1 / 500
-            policy = FollowPolicy(strategy_from_config(cfg["tracking"]), BandPassGate.from_config(cfg["tracking"]),
-                                  period, circle.center_mm, circle.normal)  # fmt: skip
-            runtime = HostRuntime(cfg, devices, session, registration=reg.robot_from_tracker, fixtures=fixtures,
-                                  policy=policy, nasal_axis=circle.normal)  # fmt: skip
+        runtime = prepare_host(
+            cfg, world.endpoints, session, ctl, quick, log=lambda m: print(f"[{name}] {m}", flush=True)
+        )
         duration = sc.follow_quick_s if quick else sc.follow_s
         print(f"[{name}] following for {duration:.0f} s ({sc.description})", flush=True)
         ctl.call("scenario", name=sc.hand)
         ctl.call("pedal", which="left", pressed=True)
         runtime.run(duration)
         ctl.call("pedal", which="left", pressed=False)
+        runtime.run(0.5)
         if not runtime.loop.stats.cycles:
             raise RuntimeError("the control loop never ran")
-        runtime.run(0.5)
         stats = runtime.loop.stats
         session.event("loop_stats", cycles=stats.cycles, deadline_misses=stats.deadline_misses)
-        runtime.operator.close()
-        runtime.loop.close()
     finally:
-        if devices is not None:
-            for f in (devices.tracker.stop, devices.robot.close, devices.link.close):
-                with contextlib.suppress(Exception):
-                    f()
+        if runtime is not None:
+            close_runtime(runtime)
         ctl.close()
         world.stop()
         session.close()
-    time.sleep(0.1)
     from raess.scenarios.report import make_report
 
     out = report_dir or session.dir / "report"

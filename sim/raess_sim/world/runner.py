@@ -148,6 +148,9 @@ class WorldProcess:
         }  # fmt: skip
 
     def run(self) -> int:
+        from raess.realtime import try_realtime
+
+        self.world.event("scheduling", text=try_realtime(25))  # the permit path outranks the host
         t0 = time.monotonic()
         tick = 0
         try:
@@ -172,9 +175,9 @@ class WorldProcess:
                 if self.wc.duration is not None and t >= self.wc.duration:
                     break
                 delay = deadline - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
-                elif delay < -0.1:
+                # always sleep a little: under SCHED_FIFO a loop that never sleeps would starve the machine
+                time.sleep(max(delay, 0.0002))
+                if delay < -0.1:
                     t0 += -delay  # fell far behind (machine busy): slip rather than race
         finally:
             self.shutdown()

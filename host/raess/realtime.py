@@ -1,0 +1,22 @@
+"""Real-time scheduling for the periodic loops (host control loop, world loop), where the OS permits it.
+
+A loop that stalls for the firmware's host timeout (100 ms) is stopped by the firmware, rightly; on a
+loaded machine a normal-priority Python thread can stall that long. SCHED_FIFO at a modest priority lets
+the loop preempt batch work. Without the privilege (not root, no CAP_SYS_NICE) nothing changes and the
+caller records why.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+def try_realtime(priority: int = 20) -> str:
+    """Switch the calling thread to SCHED_FIFO at ``priority``; returns what happened, for the event log."""
+    if not hasattr(os, "sched_setscheduler"):
+        return "real-time scheduling not available on this OS"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        return f"normal scheduling (SCHED_FIFO refused: {exc.strerror or exc})"
+    return f"SCHED_FIFO priority {priority}"
