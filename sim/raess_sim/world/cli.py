@@ -19,6 +19,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", choices=sorted(SCENARIOS), default="idle")
     parser.add_argument("--duration", type=float, default=None, help="seconds, then stop (default: until signalled)")
     parser.add_argument("--config", default=None)
+    parser.add_argument("--phantom-ct", default=None, help="build the phantom from this CT (so planned paths agree)")
+    parser.add_argument("--phantom-ct-start", default=None, help="CT voxel X,Y,Z placed at the world's nostril")
+
+
+def _triple(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, z = (float(v) for v in text.split(","))
+    except ValueError:
+        raise SystemExit(f"raess sim all: expected X,Y,Z, got {text!r}") from None
+    return x, y, z
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,5 +49,9 @@ def run(args: argparse.Namespace) -> int:
             scenario=args.scenario,
             duration=args.duration,
             config_path=args.config,
+            phantom_ct=args.phantom_ct,
+            phantom_ct_start=tuple(float(v) for v in args.phantom_ct_start.split(","))
+            if args.phantom_ct_start
+            else None,
         )
     )

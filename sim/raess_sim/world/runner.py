@@ -44,6 +44,8 @@ class WorldConfig:
     scenario: str = "idle"
     duration: float | None = None
     config_path: str | None = None
+    phantom_ct: str | None = None  # build the phantom from this CT (DICOM folder, NIfTI, .inv3)
+    phantom_ct_start: tuple[float, float, float] | None = None  # CT voxel (x, y, z) placed at the nostril
 
 
 class WorldProcess:
@@ -65,7 +67,17 @@ class WorldProcess:
         kin = UR5Kinematics(tcp_offset)
         home_tip_mm = np.asarray(kin.fk(HOME_Q))[:3] * 1000.0
         scene = Scene(nostril_mm=home_tip_mm + np.array([0.0, 0.0, -30.0]))
-        phantom = NasalPhantom(centre_mm=tuple(scene.nostril_mm), axis=tuple(scene.nasal_axis))
+        phantom: Any = NasalPhantom(centre_mm=tuple(scene.nostril_mm), axis=tuple(scene.nasal_axis))
+        self.world_from_ct = None
+        if wc.phantom_ct:
+            from raess.planning.loaders import load_ct
+
+            from raess_sim.world.ct_phantom import CTPhantom
+
+            vol = load_ct(wc.phantom_ct)
+            start = vol.voxel_to_mm(np.asarray(wc.phantom_ct_start or (0, 0, 0), float))
+            phantom = CTPhantom.placed_at(vol, start, scene.nostril_mm, threshold_hu=cfg["planning"]["threshold_hu"])
+            self.world_from_ct = phantom.world_from_ct
         profile = cfg.profile(cfg.default_profile_index)
         self.world = World(
             scene,
@@ -126,6 +138,8 @@ class WorldProcess:
             "sim_io": self.simio.path,
             "control": self.control.path,
             "ground_truth": str(self.run_dir / "world.csv"),
+            "phantom": {"ct": wc.phantom_ct, "world_from_ct": None if self.world_from_ct is None
+                        else self.world_from_ct.tolist()},
         }  # fmt: skip
         tmp = self.run_dir / ".endpoints.json.tmp"
         tmp.write_text(json.dumps(endpoints, indent=1))
