@@ -131,10 +131,11 @@ def bench_rtde(seconds: float = 4.0) -> list[str]:
 
 
 def bench_planning() -> list[str]:
-    """Paper 2's A* core against dijkstra3d and scikit-image on the InVesalius CT (quick form)."""
+    """Paper 2's A* core against dijkstra3d and scikit-image on the InVesalius CT and its 512x512x343
+    resampling (RAESS_BENCH_QUICK=1: the short form)."""
     from raess.planning.bench import main as planning_main
 
-    return planning_main(quick=True)
+    return planning_main(quick=os.environ.get("RAESS_BENCH_QUICK") == "1")
 
 
 def bench_filter() -> list[str]:
