@@ -83,8 +83,8 @@ class Service:
         while time.monotonic() < end:
             self.tick()
             st = self.link.latest("SafetyState")
-            if st and st.signals["State"] != "STOP" and st.signals["RunPermit"]:
-                return
+            if st and st.signals["State"] != "STOP" and st.signals["RunPermit"] and not self.robot.read().stopped:
+                return  # the firmware's permit is up and has reached the robot's safeguard input
             if st and st.signals["Latched"] and time.monotonic() >= next_try:
                 self.link.send_command("StopClearReq", ClearReason=str(st.signals["Reason"]))
                 next_try = time.monotonic() + 0.3

@@ -40,6 +40,7 @@ class Scenario:
 
 
 SCENARIOS = {
+    "registration": Scenario("registration", "idle", 0.0, 0.0, "paper 1 Fig. 11: registration over placements"),
     "tracking": Scenario("tracking", "wander", 30.0, 8.0, "paper 1 Fig. 10 / Table 4: free-space following"),
     "tracking-in-fixture": Scenario(
         "tracking-in-fixture", "explore", 21.0, 8.0, "paper 1 Fig. 12: following inside the hyperboloid"
@@ -113,6 +114,10 @@ def close_runtime(runtime: HostRuntime) -> None:
 def run_scenario(name: str, report_dir: Path | None, quick: bool, session_root: str = "sessions") -> Path:
     from raess_sim.world.control import ControlClient
 
+    if name == "registration":
+        from raess.scenarios.registration import run_registration
+
+        return run_registration(report_dir, quick, session_root)
     sc = SCENARIOS[name]
     cfg = load_config()
     session = Session.create(session_root)

@@ -20,6 +20,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, help="seconds, then stop (default: until signalled)")
     parser.add_argument("--config", default=None)
     parser.add_argument("--phantom-ct", default=None, help="build the phantom from this CT (so planned paths agree)")
+    parser.add_argument("--camera-seed", type=int, default=0, help="tracker placement (0: the default)")
     parser.add_argument("--phantom-ct-start", default=None, help="CT voxel X,Y,Z placed at the world's nostril")
 
 
@@ -50,6 +51,7 @@ def run(args: argparse.Namespace) -> int:
             duration=args.duration,
             config_path=args.config,
             phantom_ct=args.phantom_ct,
+            camera_seed=args.camera_seed,
             phantom_ct_start=tuple(float(v) for v in args.phantom_ct_start.split(","))
             if args.phantom_ct_start
             else None,

@@ -46,6 +46,7 @@ class WorldConfig:
     config_path: str | None = None
     phantom_ct: str | None = None  # build the phantom from this CT (DICOM folder, NIfTI, .inv3)
     phantom_ct_start: tuple[float, float, float] | None = None  # CT voxel (x, y, z) placed at the nostril
+    camera_seed: int = 0  # tracker placement (0: the default)
 
 
 class WorldProcess:
@@ -66,7 +67,8 @@ class WorldProcess:
         tcp_offset = (0.0, 0.0, cfg["endoscope"]["length_mm"] / 1000.0, 0.0, 0.0, 0.0)  # scope tip = TCP
         kin = UR5Kinematics(tcp_offset)
         home_tip_mm = np.asarray(kin.fk(HOME_Q))[:3] * 1000.0
-        scene = Scene(nostril_mm=home_tip_mm + np.array([0.0, 0.0, -30.0]))
+        scene = Scene.placement(home_tip_mm + np.array([0.0, 0.0, -30.0]), wc.camera_seed)
+        (self.run_dir / "scene_truth.json").write_text(json.dumps(scene.truth(), indent=1))
         phantom: Any = NasalPhantom(centre_mm=tuple(scene.nostril_mm), axis=tuple(scene.nasal_axis))
         self.world_from_ct = None
         if wc.phantom_ct:

@@ -30,6 +30,7 @@ class Scene:
     nostril_mm: np.ndarray  # O, nostril centre in the world
     nasal_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
     camera_distance_mm: float = 1100.0
+    camera_direction: np.ndarray = field(default_factory=lambda: np.array([-700.0, 300.0, 800.0]))
     endoscope_marker_in_tcp: np.ndarray = field(default_factory=lambda: transform(np.eye(3), [0.0, 45.0, -160.0]))
     reference_offset_mm: np.ndarray = field(default_factory=lambda: np.array([60.0, -40.0, 30.0]))
     cam_from_world: np.ndarray = field(init=False)
@@ -40,6 +41,21 @@ class Scene:
             self.nostril_mm + (eye - self.nostril_mm) / np.linalg.norm(eye - self.nostril_mm) * self.camera_distance_mm
         )
         self.cam_from_world = look_at(eye, self.nostril_mm, np.array([0.0, 0.0, 1.0]))
+
+    @classmethod
+    def placement(cls, nostril_mm: np.ndarray, seed: int) -> Scene:
+        """Camera placement ``seed`` (0: the default): another direction and distance inside the volume."""
+        if seed == 0:
+            return cls(nostril_mm=nostril_mm)
+        rng = np.random.default_rng(seed)
+        az, el = rng.uniform(0, 2 * np.pi), np.radians(rng.uniform(35, 65))
+        direction = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+        return cls(nostril_mm=nostril_mm, camera_distance_mm=float(rng.uniform(800, 1250)), camera_direction=direction)
+
+    def truth(self) -> dict[str, list]:
+        """Ground truth for reports: where the camera is (world = robot base frame, mm)."""
+        return {"cam_from_world": self.cam_from_world.tolist(), "nostril_mm": self.nostril_mm.tolist(),
+                "nasal_axis": self.nasal_axis.tolist()}  # fmt: skip
 
     def to_camera(self, world_pose: np.ndarray) -> np.ndarray:
         return self.cam_from_world @ world_pose
