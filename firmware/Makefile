@@ -45,7 +45,7 @@ FUZZ_CC := clang
 FUZZ_CFLAGS := $(WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(INC) \
                -Itests
 
-.PHONY: all native avr test fuzz gen clean core-lib
+.PHONY: all native avr avr-board test fuzz gen clean core-lib
 all: native
 
 # ---- generated code -------------------------------------------------------------------------
@@ -95,12 +95,16 @@ $(NB)/gen/raess.o: $(GEN)/raess.c
 AB := $(B)/avr
 AVR_OBJ := $(patsubst %.c,$(AB)/%.o,$(APP_SRC) $(AVR_SRC)) $(AB)/gen/raess.o
 
-avr: $(AB)/raess-fw.hex
+avr: $(AB)/raess-fw.hex avr-board
 	@avr-size -C --mcu=$(AVR_MCU) $(AB)/raess-fw.elf | grep -E 'Program|Data'
 	@set -- $$(avr-size $(AB)/raess-fw.elf | tail -1); \
 	  flash=$$(($$1 + $$2)); ram=$$(($$2 + $$3)); \
 	  if [ $$flash -gt $(AVR_FLASH_MAX) ] || [ $$ram -gt $(AVR_RAM_MAX) ]; then \
 	    echo "firmware: over budget: flash $$flash > $(AVR_FLASH_MAX) or static RAM $$ram > $(AVR_RAM_MAX)"; exit 1; fi
+# the simavr board runner (an emulated UNO for this image): sim/avr_board/build/raess-avr-board
+AVR_BOARD_DIR := ../sim/avr_board
+avr-board:
+	$(MAKE) -C $(AVR_BOARD_DIR)
 $(AB)/raess-fw.hex: $(AB)/raess-fw.elf
 	avr-objcopy -O ihex -R .eeprom $< $@
 $(AB)/raess-fw.elf: $(AVR_OBJ)

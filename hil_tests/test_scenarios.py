@@ -13,7 +13,9 @@ pytestmark = pytest.mark.timeout(240)
 
 
 def test_tracking_quick_reports_table4_and_the_robot_really_followed(tmp_path: Path) -> None:
-    out = run_scenario("tracking", tmp_path / "report", quick=True, session_root=str(tmp_path / "sessions"))
+    out = run_scenario(
+        "tracking", tmp_path / "report", quick=True, session_root=str(tmp_path / "sessions"), robot_host="127.0.0.60"
+    )
     summary = json.loads((out / "summary.json").read_text())
     assert summary["registration"]["fre_mm"] < 1.0
     stats = summary["tracking_error_mm"]

@@ -35,7 +35,8 @@ class WorldHandle:
         while not ep.exists():
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 self.stop()
-                raise WorldError(f"the world did not start; see {self.log.name}")
+                tail = "".join(Path(self.log.name).read_text().splitlines(keepends=True)[-15:])
+                raise WorldError(f"the world did not start (see {self.log.name}):\n{tail}")
             time.sleep(0.05)
         self.endpoints = json.loads(ep.read_text())
 
@@ -71,15 +72,16 @@ def run_or(duration: float | None, session_root: str) -> int:
         [sys.executable, "-m", "raess.host_process", str(session.dir / "world" / "endpoints.json"), str(session.dir)],
         stdout=host_log, stderr=subprocess.STDOUT,
     )  # fmt: skip
-    sock = session.dir / "host.sock"
+    host_ep = session.dir / "host_endpoints.json"
     print("starting the simulated OR: world up; the host is registering the tracker and fitting the nostril ...")
     try:
         deadline = time.monotonic() + 120
-        while not sock.exists():
+        while not host_ep.exists():
             if host.poll() is not None or time.monotonic() > deadline:
                 raise WorldError(f"the host did not come up; see {host_log.name}")
             time.sleep(0.2)
-        ConsoleApp(str(sock), world_control=world.endpoints["control"]).run()
+        sock = json.loads(host_ep.read_text())["operator_socket"]
+        ConsoleApp(sock, world_control=world.endpoints["control"]).run()
     finally:
         if host.poll() is None:
             host.send_signal(signal.SIGTERM)

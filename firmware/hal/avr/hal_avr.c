@@ -1,5 +1,11 @@
-/* AVR HAL: Arduino UNO (ATmega328P, 16 MHz). Serial link = USART0 at 500000 baud (U2X, 0 % error),
- * interrupt driven with ring buffers; clock = Timer0 at 1 kHz; ADC, GPIO, polled TWI master.
+/* AVR HAL: Arduino UNO (ATmega328P, 16 MHz).
+ * - clock: Timer0 CTC at 1 kHz (millis, rollover-safe by unsigned subtraction in the app);
+ * - serial link: USART0 at 500000 baud (U2X, 0 % error), interrupt driven RX/TX rings, never blocks;
+ * - ADC A0..A5: AVCC reference, prescaler 32 (500 kHz ADC clock, 26 us per conversion);
+ * - GPIO: D2/D3 pedals with pull-ups, D7 run permit (low from the first instruction), D13 LED;
+ * - TWI master at 400 kHz, interrupt driven (the CPU sleeps while a transfer runs), bounded waits;
+ * - hal_mark() writes GPIOR0; main() writes the millis() of each loop() to GPIOR2:GPIOR1 first
+ *   (the simavr board runner, sim/avr_board, times the application and steps it by these).
  * The UNO has no CAN controller: the CAN calls are empty. */
 #include <avr/interrupt.h>
 #include <avr/io.h>
@@ -11,6 +17,15 @@
 #include "raess_config.h"
 
 #define UBRR_VALUE ((F_CPU / (8UL * RAESS_CFG_SERIAL_BAUD)) - 1UL)
+#define TIMER0_TOP (F_CPU / 64UL / RAESS_CFG_TICK_HZ - 1UL) /* 249: 250 counts of 4 us */
+
+/* Run permit low before anything else, even before the C runtime sets up the stack: the pin must
+ * never float or be driven high during boot (brown-out and watchdog resets included). */
+__attribute__((naked, used, section(".init1"))) static void permit_low_at_reset(void)
+{
+    PORTD &= (uint8_t)~(1 << PD7);
+    DDRD |= (1 << PD7);
+}
 
 /* ---- clock ---------------------------------------------------------------------------------- */
 
@@ -32,10 +47,21 @@ uint32_t hal_millis(void)
 
 static void clock_init(void)
 {
-    TCCR0A = (1 << WGM01);             /* CTC */
+    TCCR0A = (1 << WGM01);              /* CTC */
     TCCR0B = (1 << CS01) | (1 << CS00); /* /64: 250 kHz */
-    OCR0A = (uint8_t)(F_CPU / 64UL / RAESS_CFG_TICK_HZ - 1UL);
+    OCR0A = (uint8_t)TIMER0_TOP;
     TIMSK0 = (1 << OCIE0A);
+}
+
+/* millis() = 0 from here, with a full tick to the next increment (called with interrupts on). */
+static void clock_zero(void)
+{
+    cli();
+    GTCCR = (1 << PSRSYNC); /* restart the prescaler too: the next tick is exactly 1 ms away */
+    TCNT0 = 0;
+    TIFR0 = (1 << OCF0A);
+    g_ms = 0;
+    sei();
 }
 
 /* ---- serial --------------------------------------------------------------------------------- */
@@ -50,15 +76,13 @@ static volatile uint8_t g_rx_tail;
 static volatile uint8_t g_tx[TX_SIZE];
 static volatile uint8_t g_tx_head;
 static volatile uint8_t g_tx_tail;
-static volatile uint8_t g_rx_overrun;
 
 ISR(USART_RX_vect)
 {
     const uint8_t b = UDR0;
     const uint8_t next = (uint8_t)((g_rx_head + 1u) & (RX_SIZE - 1u));
     if (next == g_rx_tail) {
-        g_rx_overrun = 1; /* the line in progress is garbled; SLCAN parsing rejects it */
-        return;
+        return; /* full: the line in progress is garbled; SLCAN parsing rejects it */
     }
     g_rx[g_rx_head] = b;
     g_rx_head = next;
@@ -66,12 +90,13 @@ ISR(USART_RX_vect)
 
 ISR(USART_UDRE_vect)
 {
-    if (g_tx_tail == g_tx_head) {
+    const uint8_t t = g_tx_tail;
+    if (t == g_tx_head) {
         UCSR0B &= (uint8_t)~(1 << UDRIE0);
         return;
     }
-    UDR0 = g_tx[g_tx_tail];
-    g_tx_tail = (uint8_t)((g_tx_tail + 1u) & (TX_SIZE - 1u));
+    UDR0 = g_tx[t];
+    g_tx_tail = (uint8_t)((t + 1u) & (TX_SIZE - 1u));
 }
 
 static void uart_init(void)
@@ -86,24 +111,29 @@ static void uart_init(void)
 uint16_t hal_serial_read(uint8_t *buf, uint16_t max)
 {
     uint16_t n = 0;
-    while (n < max && g_rx_tail != g_rx_head) {
-        buf[n++] = g_rx[g_rx_tail];
-        g_rx_tail = (uint8_t)((g_rx_tail + 1u) & (RX_SIZE - 1u));
+    uint8_t t = g_rx_tail;
+    while (n < max && t != g_rx_head) {
+        buf[n++] = g_rx[t];
+        t = (uint8_t)((t + 1u) & (RX_SIZE - 1u));
     }
+    g_rx_tail = t; /* one 8-bit store: the RX ISR sees a consistent tail */
     return n;
 }
 
 bool hal_serial_write(const uint8_t *buf, uint16_t n)
 {
+    /* the UDRE ISR only moves the tail forward, so the free space seen here can only grow */
     const uint8_t used = (uint8_t)((g_tx_head - g_tx_tail) & (TX_SIZE - 1u));
     if (n > (uint16_t)(TX_SIZE - 1u - used)) {
         return false; /* whole line or nothing */
     }
+    uint8_t h = g_tx_head;
     for (uint16_t i = 0; i < n; i++) {
-        g_tx[g_tx_head] = buf[i];
-        g_tx_head = (uint8_t)((g_tx_head + 1u) & (TX_SIZE - 1u));
+        g_tx[h] = buf[i];
+        h = (uint8_t)((h + 1u) & (TX_SIZE - 1u));
     }
-    UCSR0B |= (1 << UDRIE0);
+    g_tx_head = h;
+    UCSR0B |= (1 << UDRIE0); /* the UDRE ISR may clear it meanwhile: setting it again is right */
     return true;
 }
 
@@ -121,72 +151,64 @@ bool hal_can_write(const hal_frame_t *f)
 
 /* ---- GPIO (UNO numbering: D0-7 PORTD, D8-13 PORTB, A0-5 = 14-19 PORTC) ---------------------- */
 
-static volatile uint8_t *port_of(uint8_t pin, uint8_t *bit, volatile uint8_t **ddr, volatile uint8_t **in)
+/* Port registers of a pin: PINx, DDRx, PORTx are consecutive I/O addresses on the ATmega328P. */
+static volatile uint8_t *pin_reg(uint8_t pin, uint8_t *bit)
 {
     if (pin < 8) {
         *bit = (uint8_t)(1u << pin);
-        *ddr = &DDRD;
-        *in = &PIND;
-        return &PORTD;
+        return &PIND;
     }
     if (pin < 14) {
         *bit = (uint8_t)(1u << (pin - 8));
-        *ddr = &DDRB;
-        *in = &PINB;
-        return &PORTB;
+        return &PINB;
     }
     if (pin < 20) {
         *bit = (uint8_t)(1u << (pin - 14));
-        *ddr = &DDRC;
-        *in = &PINC;
-        return &PORTC;
+        return &PINC;
     }
     return 0;
+}
+
+static void reg_set(volatile uint8_t *r, uint8_t bit, uint8_t on)
+{
+    const uint8_t sreg = SREG;
+    cli(); /* PORTx is also written by nobody else today, but keep the RMW atomic anyway */
+    if (on) {
+        *r |= bit;
+    } else {
+        *r &= (uint8_t)~bit;
+    }
+    SREG = sreg;
 }
 
 void hal_pin_mode(uint8_t pin, uint8_t mode)
 {
     uint8_t bit;
-    volatile uint8_t *ddr;
-    volatile uint8_t *in;
-    volatile uint8_t *port = port_of(pin, &bit, &ddr, &in);
-    if (!port) {
+    volatile uint8_t *in = pin_reg(pin, &bit);
+    if (!in) {
         return;
     }
     if (mode == HAL_OUTPUT) {
-        *ddr |= bit;
+        reg_set(in + 1, bit, 1);
     } else {
-        *ddr &= (uint8_t)~bit;
-        if (mode == HAL_INPUT_PULLUP) {
-            *port |= bit;
-        } else {
-            *port &= (uint8_t)~bit;
-        }
+        reg_set(in + 1, bit, 0);
+        reg_set(in + 2, bit, mode == HAL_INPUT_PULLUP);
     }
 }
 
 uint8_t hal_pin_read(uint8_t pin)
 {
     uint8_t bit;
-    volatile uint8_t *ddr;
-    volatile uint8_t *in;
-    volatile uint8_t *port = port_of(pin, &bit, &ddr, &in);
-    return (port && (*in & bit)) ? 1u : 0u;
+    volatile uint8_t *in = pin_reg(pin, &bit);
+    return (in && (*in & bit)) ? 1u : 0u;
 }
 
 void hal_pin_write(uint8_t pin, uint8_t level)
 {
     uint8_t bit;
-    volatile uint8_t *ddr;
-    volatile uint8_t *in;
-    volatile uint8_t *port = port_of(pin, &bit, &ddr, &in);
-    if (!port) {
-        return;
-    }
-    if (level) {
-        *port |= bit;
-    } else {
-        *port &= (uint8_t)~bit;
+    volatile uint8_t *in = pin_reg(pin, &bit);
+    if (in) {
+        reg_set(in + 2, bit, level);
     }
 }
 
@@ -200,79 +222,146 @@ uint16_t hal_adc_read(uint8_t ch)
     ADMUX = (uint8_t)((1 << REFS0) | ch); /* AVCC reference */
     ADCSRA |= (1 << ADSC);
     while (ADCSRA & (1 << ADSC)) {
-        /* ~104 us at 125 kHz ADC clock */
+        /* 13 ADC clocks at 500 kHz: 26 us (416 CPU cycles) */
     }
     return ADC; /* reads ADCL then ADCH */
 }
 
-/* ---- TWI master (polled, 100 kHz; every wait is bounded so a dead bus cannot hang the loop) ---- */
+/* ---- TWI master: interrupt driven, 400 kHz --------------------------------------------------- */
 
-#define TWI_SPIN 2000u
+/* One transfer at a time: write [reg] then either write n bytes or (repeated START) read n bytes. The
+ * ISR walks the status codes; the caller sleeps until it is done or the timeout expires. */
+#define TW_EN ((1 << TWINT) | (1 << TWEN) | (1 << TWIE))
+#define TW_TIMEOUT_TICKS 500u /* 2 ms in Timer0 counts of 4 us: a 14-byte read takes ~0.45 ms */
 
-static int twi_wait(void)
+static volatile uint8_t g_tw_busy;
+static volatile uint8_t g_tw_err;
+static uint8_t g_tw_sla;  /* 8-bit address, write */
+static uint8_t g_tw_reg;
+static uint8_t g_tw_read; /* 1: read after the register pointer */
+static uint8_t *g_tw_buf;
+static uint8_t g_tw_n;
+static uint8_t g_tw_i;  /* bytes of buf done */
+static uint8_t g_tw_tx; /* bytes sent after SLA+W: the register pointer, then buf when writing */
+
+static void tw_finish(uint8_t err)
 {
-    for (uint16_t i = 0; i < TWI_SPIN; i++) {
-        if (TWCR & (1 << TWINT)) {
-            return 0;
+    TWCR = (1 << TWINT) | (1 << TWEN) | (1 << TWSTO); /* STOP, interrupt off */
+    g_tw_err = err;
+    g_tw_busy = 0;
+}
+
+ISR(TWI_vect)
+{
+    switch (TWSR & 0xF8u) {
+    case 0x08: /* START */
+        g_tw_tx = 0;
+        TWDR = g_tw_sla;
+        TWCR = TW_EN;
+        break;
+    case 0x10: /* repeated START: now the read */
+        TWDR = (uint8_t)(g_tw_sla | 1u);
+        TWCR = TW_EN;
+        break;
+    case 0x18: /* SLA+W acked */
+    case 0x28: /* data byte acked (SLA+W and data alike, as Wire does: simavr reports 0x28 for both) */
+        if (g_tw_tx == 0) {
+            g_tw_tx = 1;
+            TWDR = g_tw_reg;
+            TWCR = TW_EN;
+        } else if (g_tw_read) {
+            TWCR = TW_EN | (1 << TWSTA);
+        } else if (g_tw_i < g_tw_n) {
+            TWDR = g_tw_buf[g_tw_i++];
+            TWCR = TW_EN;
+        } else {
+            tw_finish(0);
+        }
+        break;
+    case 0x40: /* SLA+R acked: ACK all bytes but the last */
+        TWCR = (uint8_t)(TW_EN | (g_tw_n > 1u ? (1 << TWEA) : 0));
+        break;
+    case 0x50: /* byte received, ACK returned */
+        g_tw_buf[g_tw_i++] = TWDR;
+        TWCR = (uint8_t)(TW_EN | ((uint8_t)(g_tw_i + 1u) < g_tw_n ? (1 << TWEA) : 0));
+        break;
+    case 0x58: /* last byte received, NACK returned */
+        g_tw_buf[g_tw_i++] = TWDR;
+        tw_finish(0);
+        break;
+    default: /* NACK, arbitration lost, bus error */
+        tw_finish(1);
+        break;
+    }
+}
+
+/* Elapsed Timer0 counts (4 us each) since *last, across its 250-count wrap. The caller looks at least
+ * once per wrap: the 1 ms tick interrupt wakes it. */
+static uint8_t tcnt_elapsed(uint8_t *last)
+{
+    const uint8_t now = TCNT0;
+    const uint8_t d = (uint8_t)(now >= *last ? (uint8_t)(now - *last)
+                                             : (uint8_t)(now + (uint8_t)(TIMER0_TOP + 1u) - *last));
+    *last = now;
+    return d;
+}
+
+static int tw_run(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n, uint8_t read)
+{
+    uint8_t last = TCNT0;
+    uint16_t waited = 0;
+    while (TWCR & (1 << TWSTO)) { /* the previous STOP is still on the bus */
+        waited += tcnt_elapsed(&last);
+        if (waited > TW_TIMEOUT_TICKS) {
+            return -1;
         }
     }
-    return -1;
-}
-
-static int twi_cmd(uint8_t cr)
-{
-    TWCR = (uint8_t)(cr | (1 << TWINT) | (1 << TWEN));
-    return twi_wait();
-}
-
-static void twi_stop(void)
-{
-    TWCR = (1 << TWINT) | (1 << TWEN) | (1 << TWSTO);
-}
-
-static int twi_start_addr(uint8_t sla)
-{
-    if (twi_cmd(1 << TWSTA) != 0) {
-        return -1;
+    const uint8_t mark = GPIOR0;
+    g_tw_sla = (uint8_t)(addr << 1);
+    g_tw_reg = reg;
+    g_tw_read = read;
+    g_tw_buf = buf;
+    g_tw_n = n;
+    g_tw_i = 0;
+    g_tw_err = 1;
+    g_tw_busy = 1;
+    TWCR = TW_EN | (1 << TWSTA);
+    set_sleep_mode(SLEEP_MODE_IDLE);
+    for (;;) {
+        cli();
+        if (!g_tw_busy) {
+            sei();
+            break;
+        }
+        sleep_enable();
+        sei();
+        sleep_cpu(); /* sei takes effect after the next instruction: no lost wake-up */
+        sleep_disable();
+        waited += tcnt_elapsed(&last);
+        if (waited > TW_TIMEOUT_TICKS) {
+            cli();
+            tw_finish(1);
+            sei();
+            break;
+        }
     }
-    TWDR = sla;
-    if (twi_cmd(0) != 0) {
-        return -1;
+    if (mark == HAL_MARK_IMU_READ) {
+        hal_mark(HAL_MARK_TICK); /* the bus transfer is over: the rest of the tick is tick work */
     }
-    const uint8_t st = TWSR & 0xF8u;
-    return (st == 0x18u || st == 0x40u) ? 0 : -1; /* SLA+W / SLA+R acked */
+    return g_tw_err ? -1 : 0;
 }
 
 int hal_i2c_read(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n)
 {
-    int rc = -1;
-    if (twi_start_addr((uint8_t)(addr << 1)) == 0) {
-        TWDR = reg;
-        if (twi_cmd(0) == 0 && twi_start_addr((uint8_t)((addr << 1) | 1u)) == 0) {
-            rc = 0;
-            for (uint8_t i = 0; i < n && rc == 0; i++) {
-                rc = twi_cmd(i + 1u < n ? (uint8_t)(1 << TWEA) : 0u); /* NACK the last byte */
-                buf[i] = TWDR;
-            }
-        }
+    if (n == 0) {
+        return 0;
     }
-    twi_stop();
-    return rc;
+    return tw_run(addr, reg, buf, n, 1);
 }
 
 int hal_i2c_write(uint8_t addr, uint8_t reg, const uint8_t *buf, uint8_t n)
 {
-    int rc = -1;
-    if (twi_start_addr((uint8_t)(addr << 1)) == 0) {
-        TWDR = reg;
-        rc = twi_cmd(0);
-        for (uint8_t i = 0; i < n && rc == 0; i++) {
-            TWDR = buf[i];
-            rc = twi_cmd(0);
-        }
-    }
-    twi_stop();
-    return rc;
+    return tw_run(addr, reg, (uint8_t *)buf, n, 0); /* the ISR only reads buf when writing */
 }
 
 void hal_mark(uint8_t m)
@@ -289,24 +378,36 @@ uint8_t hal_faults(void)
 
 int main(void)
 {
-    /* run permit low before anything else: the pin must never float high during boot */
+    /* run permit low (again: .init1 already did it) */
+    PORTD &= (uint8_t)~(1 << PD7);
     DDRD |= (1 << PD7);
-    PORTD &= (uint8_t) ~(1 << PD7);
     clock_init();
     uart_init();
-    ADCSRA = (1 << ADEN) | (1 << ADPS2) | (1 << ADPS1) | (1 << ADPS0); /* /128: 125 kHz */
-    TWSR = 0;
-    TWBR = (uint8_t)((F_CPU / 100000UL - 16UL) / 2UL);
+    ADCSRA = (1 << ADEN) | (1 << ADPS2) | (1 << ADPS0); /* /32: 500 kHz */
+    TWSR = 0;                                          /* TWI prescaler 1 */
+    TWBR = (uint8_t)((F_CPU / 400000UL - 16UL) / 2UL); /* 12: 400 kHz */
     sei();
+    clock_zero();
     setup();
+    /* millis() counts from the first loop(), as the native target's clock does: loop(0) runs now */
+    clock_zero();
     uint32_t last = hal_millis() - 1u;
+    set_sleep_mode(SLEEP_MODE_IDLE);
     for (;;) {
         const uint32_t now = hal_millis();
         if (now != last) {
             last = now;
+            GPIOR1 = (uint8_t)now; /* for the board runner: which tick this loop() is */
+            GPIOR2 = (uint8_t)(now >> 8);
             loop(); /* once per 1 ms tick, as natively */
         }
-        set_sleep_mode(SLEEP_MODE_IDLE);
-        sleep_mode(); /* until the next interrupt (timer tick or UART) */
+        cli();
+        if (hal_millis() == last) {
+            sleep_enable();
+            sei();
+            sleep_cpu(); /* until the next interrupt (timer tick, UART, TWI) */
+            sleep_disable();
+        }
+        sei();
     }
 }

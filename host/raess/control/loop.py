@@ -149,7 +149,7 @@ class ControlLoop:
             self._right_presses = right
         requested = requested or self.operator.clean_requested
         self.operator.clean_requested = False
-        robot_timeout = 3 * self.period
+        robot_timeout = self.cfg["robot"]["state_timeout_ms"] / 1000.0
         instrument_fresh = self.tracker is not None and self.tracker.is_fresh(
             "instrument", 3.0 / self.cfg["tracker"]["pose_rate_hz"], now
         )

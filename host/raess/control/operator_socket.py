@@ -105,10 +105,14 @@ class OperatorSocket:
                 return out
 
     def close(self) -> None:
+        from raess.sockpath import release
+
         self._stop.set()
         self._sock.close()
         with contextlib.suppress(FileNotFoundError):
             os.unlink(self.path)
+        with contextlib.suppress(OSError):
+            release(self.path)
 
 
 class OperatorClient:

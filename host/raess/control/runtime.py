@@ -5,6 +5,7 @@ describing real devices.
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ from raess.fixtures import FixtureSet
 from raess.fixtures.force import ForceFixture
 from raess.protocol import ProtocolError
 from raess.session import Session
+from raess.sockpath import socket_path
 
 ACK_TIMEOUT_S = 0.5
 
@@ -82,7 +84,8 @@ class HostRuntime:
             **({"nasal_axis": nasal_axis} if nasal_axis is not None else {}),
         )  # fmt: skip
         self.loop.frame_hooks.append(self._on_frame)
-        self.operator = OperatorSocket(str(session.dir / "host.sock"))
+        self.operator = OperatorSocket(socket_path(session.dir / "host.sock"))
+        (session.dir / "host_endpoints.json").write_text(json.dumps({"operator_socket": self.operator.path}))
         self._acks: list[PendingAck] = []
         self._events: list[dict[str, Any]] = []
         self._next_status = 0.0
@@ -182,7 +185,7 @@ class HostRuntime:
                 "speed_mm_s": robot.speed_mm_s if robot else 0.0,
                 "safety_bits": robot.safety_bits if robot else 0,
                 "safety": describe_safety(robot.safety_bits) if robot else "no data",
-                "fresh": self.robot.age() <= 3 * loop.period,
+                "fresh": self.robot.age() <= self.cfg["robot"]["state_timeout_ms"] / 1000.0,
             },
             "allowed": {
                 "speed_mm_s": lim.speed_mm_s if lim else 0.0,

@@ -111,7 +111,10 @@ def close_runtime(runtime: HostRuntime) -> None:
             f()
 
 
-def run_scenario(name: str, report_dir: Path | None, quick: bool, session_root: str = "sessions") -> Path:
+def run_scenario(
+    name: str, report_dir: Path | None, quick: bool, session_root: str = "sessions", robot_host: str | None = None
+) -> Path:
+    """Run scenario ``name``; ``robot_host``: a loopback address of its own (default: config robot.host)."""
     from raess_sim.world.control import ControlClient
 
     if name == "registration":
@@ -122,7 +125,7 @@ def run_scenario(name: str, report_dir: Path | None, quick: bool, session_root: 
     cfg = load_config()
     session = Session.create(session_root)
     session.event("scenario", name=name, quick=quick)
-    world = WorldHandle(session.dir / "world")
+    world = WorldHandle(session.dir / "world", extra=["--host", robot_host] if robot_host else None)
     ctl = ControlClient(world.endpoints["control"])
     runtime = None
     try:

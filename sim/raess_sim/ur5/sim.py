@@ -139,8 +139,12 @@ class UR5Sim:
             delay = next_t - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)
-            elif delay < -5 * period:  # far behind (machine busy): drop the backlog, keep the rate
+            elif delay < -5 * period:  # far behind (machine busy): catch up without publishing the backlog
                 self.overruns += 1
+                # a real controller's clock is real time: advance the physics (and the timestamp clients judge
+                # freshness by) over the missed cycles, publishing only the newest
+                for _ in range(int(-delay / period)):
+                    self.ctrl.tick()
                 next_t = time.perf_counter()
             now = time.perf_counter()
             if len(self._period_log) < 100000:

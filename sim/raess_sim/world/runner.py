@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
+from raess.sockpath import release, socket_path
 
 from raess_sim.ndi.device import NDISim
 from raess_sim.ndi.transport import PtyTransport, TcpTransport
@@ -122,12 +123,12 @@ class WorldProcess:
             tracker_ep = {"model": "vicra", "pty": self.tracker.slave_name, "link": str(self.run_dir / "ndi.pty")}
         self._started.append(self.tracker)
         self.simio = SimIoServer(
-            str(self.run_dir / "sim-io.sock"), permit_timeout_s=cfg["sim_io"]["permit_timeout_ms"] / 1000
+            socket_path(self.run_dir / "sim-io.sock"), permit_timeout_s=cfg["sim_io"]["permit_timeout_ms"] / 1000
         )
         can = wc.firmware_bus.removeprefix("can:") if wc.firmware_bus.startswith("can:") else None
         self.fw = FirmwareProcess(self.run_dir, pty=can is None, can=can, sim_io=self.simio.path, lockstep=wc.lockstep)
         self.simio.accept(5.0)
-        self.control = ControlServer(str(self.run_dir / "control.sock"), self._handlers())
+        self.control = ControlServer(socket_path(self.run_dir / "control.sock"), self._handlers())
         baud, bitrate = cfg["bus"]["serial_baud"], cfg["bus"]["can_bitrate"]
         endpoints = {
             "world_pid": os.getpid(),
@@ -206,6 +207,8 @@ class WorldProcess:
             lambda: self.simio.close(),
             lambda: self.tracker.stop(),
             lambda: self.ur5.stop(),
+            lambda: release(self.simio.path),
+            lambda: release(self.control.path),
             lambda: self.world.event("world_stopped"),
             lambda: self.world.close(),
         ):
