@@ -138,15 +138,13 @@ def bench_planning() -> list[str]:
     return planning_main(quick=os.environ.get("RAESS_BENCH_QUICK") == "1")
 
 
-def bench_filter() -> list[str]:
-    """The firmware's fixed-point adaptive Kalman step (native) against filterpy's step."""
+def _firmware_bench(name: str) -> list[str]:
     import importlib.util
 
     from raess import paths
 
-    spec = importlib.util.spec_from_file_location(
-        "bench_filter", paths.repo_root() / "firmware/tests/py/bench_filter.py"
-    )
+    script = paths.repo_root() / "firmware" / "tests" / "py" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, script)
     assert spec and spec.loader
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
@@ -154,9 +152,20 @@ def bench_filter() -> list[str]:
     return list(out) if out else []
 
 
+def bench_filter() -> list[str]:
+    """The firmware's fixed-point adaptive Kalman step (native) against filterpy's step."""
+    return _firmware_bench("bench_filter")
+
+
+def bench_avr() -> list[str]:
+    """ATmega328P budgets in simavr: flash, RAM, stack, cycles per tick and filter step, CPU % vs 50 %."""
+    return _firmware_bench("bench_avr")
+
+
 BENCHES: dict[str, Callable[[], list[str]]] = {
     "planning": bench_planning,
     "filter": bench_filter,
+    "avr": bench_avr,
     "e2e": bench_e2e,
     "codec": bench_codec,
     "config-rtt": bench_config_rtt,
