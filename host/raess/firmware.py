@@ -32,11 +32,26 @@ class FirmwareProcess:
         lockstep: bool = False,
         binary: Path | None = None,
         timeout: float = 5.0,
+        target: str = "native",
     ) -> None:
-        self.binary = binary or paths.firmware_binary()
+        """``target``: "native" (the Linux process) or "avr" (the ATmega328P image in the simavr board runner,
+        which speaks the same CLI and the serial link only)."""
+        if target == "avr":
+            self.binary = binary or paths.repo_root() / "sim" / "avr_board" / "build" / "raess-avr-board"
+            elf = paths.repo_root() / "firmware" / "build" / "avr" / "raess-fw.elf"
+            if not elf.exists():
+                raise FirmwareError(f"{elf} is not built: run `make -C firmware avr`")
+            if can:
+                raise FirmwareError("the UNO has no CAN controller: the AVR image speaks the serial link only")
+            cmd_head = [str(self.binary), "--elf", str(elf)]
+        elif target == "native":
+            self.binary = binary or paths.firmware_binary()
+            cmd_head = [str(self.binary)]
+        else:
+            raise FirmwareError(f"firmware target {target!r}: 'native' or 'avr'")
         if not self.binary.exists():
-            raise FirmwareError(f"{self.binary} is not built: run `make -C firmware native`")
-        cmd = [str(self.binary)]
+            raise FirmwareError(f"{self.binary} is not built: run `make -C firmware {target}`")
+        cmd = cmd_head
         self.link_path = run_dir / "fw.pty" if pty else None
         if self.link_path:
             cmd += ["--pty-link", str(self.link_path)]

@@ -15,6 +15,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--version", choices=["3.15", "5.11"], default=None, help="default config robot.controller")
     parser.add_argument("--tracker", choices=["vicra", "vega"], default=None, help="default config tracker.model")
     parser.add_argument("--firmware-bus", default="pty", help="pty (SLCAN) or can:IFACE (SocketCAN)")
+    parser.add_argument("--firmware", choices=["native", "avr"], default="native",
+                        help="the native firmware process, or the ATmega328P image in simavr")  # fmt: skip
     parser.add_argument("--lockstep", action="store_true", help="the world steps the firmware's clock")
     parser.add_argument("--scenario", choices=sorted(SCENARIOS), default="idle")
     parser.add_argument("--duration", type=float, default=None, help="seconds, then stop (default: until signalled)")
@@ -52,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
             config_path=args.config,
             phantom_ct=args.phantom_ct,
             camera_seed=args.camera_seed,
+            firmware_target=args.firmware,
             phantom_ct_start=tuple(float(v) for v in args.phantom_ct_start.split(","))
             if args.phantom_ct_start
             else None,

@@ -48,6 +48,7 @@ class WorldConfig:
     phantom_ct: str | None = None  # build the phantom from this CT (DICOM folder, NIfTI, .inv3)
     phantom_ct_start: tuple[float, float, float] | None = None  # CT voxel (x, y, z) placed at the nostril
     camera_seed: int = 0  # tracker placement (0: the default)
+    firmware_target: str = "native"  # or "avr": the ATmega328P image in the simavr board runner
 
 
 class WorldProcess:
@@ -126,7 +127,10 @@ class WorldProcess:
             socket_path(self.run_dir / "sim-io.sock"), permit_timeout_s=cfg["sim_io"]["permit_timeout_ms"] / 1000
         )
         can = wc.firmware_bus.removeprefix("can:") if wc.firmware_bus.startswith("can:") else None
-        self.fw = FirmwareProcess(self.run_dir, pty=can is None, can=can, sim_io=self.simio.path, lockstep=wc.lockstep)
+        self.fw = FirmwareProcess(
+            self.run_dir, pty=can is None, can=can, sim_io=self.simio.path, lockstep=wc.lockstep,
+            target=wc.firmware_target,
+        )  # fmt: skip
         self.simio.accept(5.0)
         self.control = ControlServer(socket_path(self.run_dir / "control.sock"), self._handlers())
         baud, bitrate = cfg["bus"]["serial_baud"], cfg["bus"]["can_bitrate"]
@@ -136,8 +140,9 @@ class WorldProcess:
             "robot": {"host": wc.robot_host, "controller": wc.controller, "rtde": 30004, "dashboard": 29999,
                       "script": 30003, "record": str(self.run_dir / "robot")},
             "tracker": tracker_ep,
-            "firmware": {"pid": self.fw.proc.pid, "bus": self.fw.spec(baud, bitrate) if can is None
-                         else f"socketcan:{can}", "lockstep": wc.lockstep},
+            "firmware": {"pid": self.fw.proc.pid, "target": wc.firmware_target,
+                         "bus": self.fw.spec(baud, bitrate) if can is None else f"socketcan:{can}",
+                         "lockstep": wc.lockstep},
             "sim_io": self.simio.path,
             "control": self.control.path,
             "ground_truth": str(self.run_dir / "world.csv"),
