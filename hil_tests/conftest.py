@@ -55,7 +55,8 @@ def fw_link(transport: str, tmp_path: Path) -> Iterator[tuple[FirmwareProcess, L
         spec = fw.spec(cfg["bus"]["serial_baud"], cfg["bus"]["can_bitrate"])
     else:
         fw = FirmwareProcess(tmp_path, pty=False, can="vcan0")
-        spec = "socketcan:vcan0"
+        # Python in the VM runs ~40x slower than here: subscribe (in the kernel) to what the suite checks
+        spec = "socketcan:vcan0?ids=0x10,0x90,0x100"
     try:
         session = Session(tmp_path / "session")
         link = Link(open_bus(spec), cfg, session=session)

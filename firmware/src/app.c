@@ -41,12 +41,15 @@ static debounce_t g_pedal[2];
 static kalman_t g_kf[AXES];
 static kalman_params_t g_kp;
 static int16_t g_imu_raw[AXES];
-static uint8_t g_imu_phase;   /* 0: read, 1..3: filter axes 2(p-1), 2(p-1)+1, 4: idle */
+static uint8_t g_imu_phase;   /* 1..4: the ticks after a read, filtering (imu_filter) */
 static uint8_t g_imu_fresh;   /* a new sample waits to be filtered */
 static uint8_t g_profile;
 static uint8_t g_mode;
 static uint8_t g_faults;
 static uint8_t g_last_safety[3]; /* byte 1 (high nibble), 2, 3 of the last SafetyState sent */
+enum { SAFETY_KEY_LEN = 6 };
+static uint8_t g_last_safety_key[SAFETY_KEY_LEN]; /* safety_key() of the last SafetyState sent */
+static uint8_t g_last_safety_valid;
 static uint8_t g_pedals_changed;
 static uint32_t g_next_safety_ms;
 static uint32_t g_next_status_ms;
@@ -178,9 +181,24 @@ static void pack_safety(uint8_t data[8], uint32_t now)
     (void)raess_safety_state_pack(data, &s, 8);
 }
 
+/* The inputs of SafetyState bytes 1..3 (all but the uptime and E2E), one byte each: if they are
+ * unchanged since the last SafetyState sent, so are those bytes, and the per-tick change check needs
+ * no frame packing. */
+static void safety_key(uint8_t key[SAFETY_KEY_LEN])
+{
+    key[0] = safety_state(&g_safety);
+    key[1] = g_safety.reason;
+    key[2] = g_safety.latched;
+    key[3] = hal_pin_read(HAL_PIN_RUN_PERMIT);
+    key[4] = g_profile;
+    key[5] = g_mode;
+}
+
 static void send_safety_state(uint32_t now)
 {
     uint8_t data[8];
+    safety_key(g_last_safety_key);
+    g_last_safety_valid = 1;
     pack_safety(data, now);
     memcpy(g_last_safety, data + 1, sizeof(g_last_safety));
     g_last_safety[0] &= 0xF0u; /* the E2E counter nibble is not state */
@@ -191,6 +209,11 @@ static void send_safety_state(uint32_t now)
 static uint8_t safety_changed(uint32_t now)
 {
     uint8_t data[8];
+    uint8_t key[SAFETY_KEY_LEN];
+    safety_key(key);
+    if (g_last_safety_valid && memcmp(key, g_last_safety_key, sizeof(key)) == 0) {
+        return 0;
+    }
     pack_safety(data, now);
     return (uint8_t)((data[1] & 0xF0u) != g_last_safety[0] || data[2] != g_last_safety[1] ||
                      data[3] != g_last_safety[2]);
@@ -426,18 +449,25 @@ static void on_frame(const hal_frame_t *f)
 
 /* ---- sensors -------------------------------------------------------------------------------- */
 
+/* round(v / 64), halves away from zero, for |v| < 2^30: unsigned shifts rather than a signed division
+ * (a libgcc call on the AVR) */
+static int32_t shr6_round(int32_t v)
+{
+    return v >= 0 ? (int32_t)(((uint32_t)v + 32u) >> 6) : -(int32_t)(((uint32_t)-v + 32u) >> 6);
+}
+
 int32_t app_accel_q8(int16_t counts)
 {
     /* 9.80665 m/s^2 / 8192 LSB = 1.197101 mm/s^2 per count = 306.458 / 256: 19613 / 64 */
     const int32_t v = (int32_t)counts * 19613;
-    return v >= 0 ? (v + 32) / 64 : -((-v + 32) / 64);
+    return shr6_round(v);
 }
 
 int32_t app_gyro_q8(int16_t counts)
 {
     /* pi / 180 rad/deg / 65.5 LSB = 0.266462 mrad/s per count = 68.214 / 256: 4366 / 64 */
     const int32_t v = (int32_t)counts * 4366;
-    return v >= 0 ? (v + 32) / 64 : -((-v + 32) / 64);
+    return shr6_round(v);
 }
 
 static void imu_setup(void)
@@ -471,14 +501,23 @@ static void imu_read(void)
     g_imu_fresh = 1;
 }
 
-static void imu_filter(uint8_t first)
+/* The six axes of a sample over the four ticks after its read: 2, 1, 2, 1 (accel x, y | accel z |
+ * gyro x, y | gyro z), so no tick carries more than two ~3000-cycle filter steps on the AVR and the
+ * read tick (which also takes the host heartbeat) none. The accel axes are done before the ImuAccel
+ * tick (phase 4), the gyro axes after the ImuGyro tick (phase 1): each frame carries whole samples. */
+_Static_assert(APP_IMU_PERIOD_MS >= 5u, "imu_filter spreads a sample over the 4 ticks after its read");
+
+static void imu_filter(uint8_t phase)
 {
-    hal_mark(HAL_MARK_FILTER);
-    for (uint8_t a = first; a < first + 2u; a++) {
+    const uint8_t k = (uint8_t)(phase - 1u);
+    const uint8_t first = (uint8_t)((k >> 1) * 3u + (k & 1u) * 2u);
+    const uint8_t end = (uint8_t)(first + ((k & 1u) ? 1u : 2u));
+    for (uint8_t a = first; a < end; a++) {
+        hal_mark(HAL_MARK_FILTER); /* one marker segment per axis step */
         const int32_t z = a < 3 ? app_accel_q8(g_imu_raw[a]) : app_gyro_q8(g_imu_raw[a]);
         (void)kalman_step(&g_kf[a], &g_kp, z, NULL);
+        hal_mark(HAL_MARK_TICK);
     }
-    hal_mark(HAL_MARK_TICK);
 }
 
 static void imu_tick(uint32_t now)
@@ -489,9 +528,9 @@ static void imu_tick(uint32_t now)
         g_imu_phase = 1;
         return;
     }
-    if (g_imu_phase >= 1 && g_imu_phase <= 3) {
+    if (g_imu_phase >= 1 && g_imu_phase <= 4) {
         if (g_imu_fresh) {
-            imu_filter((uint8_t)(2u * (g_imu_phase - 1u)));
+            imu_filter(g_imu_phase);
         }
         g_imu_phase++;
     }
@@ -564,6 +603,7 @@ void setup(void)
     g_next_status_ms = now + PHASE_STATUS;
     g_next_imu_ms = now;
     memset(g_last_safety, 0xFF, sizeof(g_last_safety)); /* the first tick reports the state */
+    g_last_safety_valid = 0;
 }
 
 void loop(void)

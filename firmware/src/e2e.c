@@ -2,14 +2,17 @@
 
 #include <string.h>
 
-/* Bitwise, not table driven: 9 bytes per frame is cheap, and a 256-byte table would cost the AVR
- * an eighth of its RAM. */
+/* Nibble table driven: 16 bytes (a 256-byte table would cost the AVR an eighth of its RAM, as const
+ * data is copied to RAM there), 2 lookups per byte instead of 8 bitwise rounds. CRC_NIBBLE[n] is the
+ * CRC register after 4 rounds of polynomial 0x1D (MSB first) starting from n << 4. */
+static const uint8_t CRC_NIBBLE[16] = {0x00, 0x1D, 0x3A, 0x27, 0x74, 0x69, 0x4E, 0x53,
+                                       0xE8, 0xF5, 0xD2, 0xCF, 0x9C, 0x81, 0xA6, 0xBB};
+
 static uint8_t crc8_byte(uint8_t crc, uint8_t b)
 {
     crc ^= b;
-    for (uint8_t i = 0; i < 8; i++) {
-        crc = (crc & 0x80u) ? (uint8_t)((crc << 1) ^ 0x1Du) : (uint8_t)(crc << 1);
-    }
+    crc = (uint8_t)((uint8_t)(crc << 4) ^ CRC_NIBBLE[crc >> 4]);
+    crc = (uint8_t)((uint8_t)(crc << 4) ^ CRC_NIBBLE[crc >> 4]);
     return crc;
 }
 

@@ -98,11 +98,23 @@ uint16_t force_isqrt(uint32_t v)
 
 void force_frame_values(const force_guard_t *g, int32_t full_scale, int16_t f[3], uint16_t *magnitude)
 {
-    /* 0.02 N = 200 raw; one count = FS / 512 raw -> c * FS / 102400, rounded to nearest */
+    /* 0.02 N = 200 raw; one count = FS / 512 raw -> c * FS / 102400, rounded to nearest (half away
+     * from zero). When FS / 4 is a multiple of 25 (FS = 400000: 25 * 4000), c * FS / 4 / 25600 =
+     * c * q / 1024 with q = FS / 100: a shift instead of three 32-bit divisions (the call's FS is a
+     * compile-time constant in the application, so the test below folds away). */
+    const int32_t fs4 = full_scale / 4;
+    const int32_t q = fs4 / 25;
+    const uint8_t by_shift = fs4 % 25 == 0 && q > 0 && q <= 8000;
     uint32_t m2 = 0;
     for (uint8_t i = 0; i < 3; i++) {
-        const int32_t num = (int32_t)g->c[i] * (full_scale / 4); /* |c| <= 512, FS/4 <= 200000 */
-        int32_t v = (num >= 0 ? num + 12800 : num - 12800) / 25600;
+        int32_t v;
+        if (by_shift) {
+            const int32_t cq = (int32_t)g->c[i] * q; /* |c| <= 512: |cq| <= 2^22 */
+            v = cq >= 0 ? (int32_t)(((uint32_t)cq + 512u) >> 10) : -(int32_t)(((uint32_t)-cq + 512u) >> 10);
+        } else {
+            const int32_t num = (int32_t)g->c[i] * fs4; /* |c| <= 512, FS/4 <= 200000 */
+            v = (num >= 0 ? num + 12800 : num - 12800) / 25600;
+        }
         if (v > 2047) {
             v = 2047;
         } else if (v < -2048) {

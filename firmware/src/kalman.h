@@ -4,8 +4,9 @@
  * Model (chosen for the AVR): one state per axis, a random walk  x_k = x_{k-1} + w,  z_k = x_k + v,
  * w ~ N(0, Q), v ~ N(0, R_k). A 2-state [value, rate] model would triple the multiplications and
  * need a 2x2 covariance per axis, for a derivative (jerk, angular acceleration) nobody uses and which
- * overshoots on the steps the gate is meant to follow; the 1-state filter costs one 32-bit division and
- * a handful of 32x32 multiplications per step and 16 bytes of RAM per axis.
+ * overshoots on the steps the gate is meant to follow; the 1-state filter costs one 32/16 division
+ * (two while b^k has not underflowed) and a handful of 32x32 multiplications per step (~3000 AVR cycles,
+ * no 64-bit arithmetic) and 16 bytes of RAM per axis.
  *
  * Step (k = number of accepted updates so far + 1):
  *   predict   P- = P + Q

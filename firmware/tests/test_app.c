@@ -428,7 +428,7 @@ static void imu_is_configured_and_filtered(void)
         loop();
     }
     CHECK(kalman_milli(app_kalman(2)) >= 9800 && kalman_milli(app_kalman(2)) <= 9813);
-    CHECK(fake_marks(HAL_MARK_FILTER) == 3u * 40u);
+    CHECK(fake_marks(HAL_MARK_FILTER) == 6u * 40u); /* one marker per axis step */
     fake_reset();
     fake_imu_absent(1);
     setup();

@@ -4,7 +4,7 @@
 
 * ``slcan:/dev/pts/N?baud=500000&bitrate=500000`` -- SLCAN on a serial line or pty (``baud`` is the serial
   baud rate, ``bitrate`` the CAN bitrate announced with ``S6``; see PROTOCOLS.md);
-* ``socketcan:vcan0`` -- Linux SocketCAN;
+* ``socketcan:vcan0`` -- Linux SocketCAN (``?ids=0x10,0x100`` filters in the kernel);
 * ``virtual:name`` -- python-can's in-process virtual bus (tests).
 
 :class:`Link` encodes/decodes with cantools from ``protocol/raess.dbc``, stamps and checks E2E per message,
@@ -63,6 +63,13 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
         }
     elif kind == "socketcan":
         kwargs = {"channel": channel}
+        if "ids" in query:
+            # kernel-side filtering: the socket receives only these standard IDs (a slow reader keeps up)
+            try:
+                ids = [int(x, 0) for x in query.pop("ids").split(",") if x]
+            except ValueError:
+                raise BusSpecError(f"bus spec {spec!r}: ids must be comma-separated integers (0x10,0x90)") from None
+            kwargs["can_filters"] = [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids]
     elif kind == "virtual":
         kwargs = {"channel": channel, "receive_own_messages": False}
     else:

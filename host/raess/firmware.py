@@ -11,6 +11,8 @@ from pathlib import Path
 
 from raess import paths
 
+FIRMWARE_PRIORITY = 30  # above the world (25) and the host loop (20): the safety layer runs first
+
 
 class FirmwareError(RuntimeError):
     """The firmware could not be started, or ended unexpectedly."""
@@ -63,6 +65,7 @@ class FirmwareProcess:
             cmd += ["--lockstep"]
         self.cmd = cmd
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.scheduling = self._realtime(FIRMWARE_PRIORITY)
         self.pty: str | None = None
         if pty:
             line = self._read_line(timeout)
@@ -75,6 +78,14 @@ class FirmwareProcess:
             if self.proc.poll() is not None:
                 err = self.proc.stderr.read().decode() if self.proc.stderr else ""
                 raise FirmwareError(f"{' '.join(cmd)} exited with {self.proc.returncode}: {err.strip()}")
+
+    def _realtime(self, priority: int) -> str:
+        """On hardware the firmware owns its MCU; as a Linux process it gets SCHED_FIFO where permitted."""
+        try:
+            os.sched_setscheduler(self.proc.pid, os.SCHED_FIFO, os.sched_param(priority))
+        except (PermissionError, OSError, AttributeError) as exc:
+            return f"normal scheduling ({exc})"
+        return f"SCHED_FIFO priority {priority}"
 
     def _read_line(self, timeout: float) -> str:
         assert self.proc.stdout is not None

@@ -22,6 +22,9 @@ def test_parse_specs() -> None:
         "sleep_after_open": 0,
     }
     assert parse_spec("socketcan:vcan0") == ("socketcan", {"channel": "vcan0"})
+    _, kw = parse_spec("socketcan:vcan0?ids=0x10,144")
+    assert kw["can_filters"] == [{"can_id": 0x10, "can_mask": 0x7FF, "extended": False},
+                                 {"can_id": 0x90, "can_mask": 0x7FF, "extended": False}]  # fmt: skip
     assert parse_spec("virtual:x")[0] == "virtual"
 
 

@@ -651,6 +651,12 @@ static void run_free(void)
     }
 }
 
+/* The HAL converts the force channels in a round that starts 30 Timer0 counts (1920 cycles) before
+ * each tick while the application is idle (firmware/hal/avr/hal_avr.c, ADC_LEAD_COUNTS): a STEP that
+ * stops with frames still draining stops before that point, so the next tick's inputs are applied before
+ * they are sampled. */
+#define STEP_STOP_LEAD_CYCLES (30u * 64u + 400u)
+
 /* Is loop(until) done, and its frames out of the UART? loop(0) starts right after main() zeroes the
  * clock, so tick k fires at ~first_loop + k ms. If the frames are still draining when tick until+1 is
  * near (or loop(until) overran into it), stop anyway at the end of loop(until): the rest follows in the
@@ -664,7 +670,7 @@ static bool step_done(uint32_t until)
         return true;
     }
     const avr_cycle_count_t next_tick = g_first_loop_cycle + ((avr_cycle_count_t)g_loop_ms + 1u) * CYCLES_PER_MS;
-    return g_avr->cycle + 400u >= next_tick;
+    return g_avr->cycle + STEP_STOP_LEAD_CYCLES >= next_tick;
 }
 
 static int run_lockstep(void)

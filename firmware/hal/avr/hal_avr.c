@@ -1,7 +1,8 @@
 /* AVR HAL: Arduino UNO (ATmega328P, 16 MHz).
  * - clock: Timer0 CTC at 1 kHz (millis, rollover-safe by unsigned subtraction in the app);
  * - serial link: USART0 at 500000 baud (U2X, 0 % error), interrupt driven RX/TX rings, never blocks;
- * - ADC A0..A5: AVCC reference, prescaler 32 (500 kHz ADC clock, 26 us per conversion);
+ * - ADC A0..A5: AVCC reference, prescaler 32 (500 kHz ADC clock, 26 us per conversion); the force
+ *   channels A0..A2 are converted interrupt driven just before each tick (see ADC below);
  * - GPIO: D2/D3 pedals with pull-ups, D7 run permit (low from the first instruction), D13 LED;
  * - TWI master at 400 kHz, interrupt driven (the CPU sleeps while a transfer runs), bounded waits;
  * - hal_mark() writes GPIOR0; main() writes the millis() of each loop() to GPIOR2:GPIOR1 first
@@ -18,6 +19,7 @@
 
 #define UBRR_VALUE ((F_CPU / (8UL * RAESS_CFG_SERIAL_BAUD)) - 1UL)
 #define TIMER0_TOP (F_CPU / 64UL / RAESS_CFG_TICK_HZ - 1UL) /* 249: 250 counts of 4 us */
+#define ADC_LEAD_COUNTS 30u /* the force ADC round starts 120 us before each tick (see ADC below) */
 
 /* Run permit low before anything else, even before the C runtime sets up the stack: the pin must
  * never float or be driven high during boot (brown-out and watchdog resets included). */
@@ -50,7 +52,8 @@ static void clock_init(void)
     TCCR0A = (1 << WGM01);              /* CTC */
     TCCR0B = (1 << CS01) | (1 << CS00); /* /64: 250 kHz */
     OCR0A = (uint8_t)TIMER0_TOP;
-    TIMSK0 = (1 << OCIE0A);
+    OCR0B = (uint8_t)(TIMER0_TOP - ADC_LEAD_COUNTS); /* the ADC round before each tick */
+    TIMSK0 = (1 << OCIE0A) | (1 << OCIE0B);
 }
 
 /* millis() = 0 from here, with a full tick to the next increment (called with interrupts on). */
@@ -198,6 +201,17 @@ void hal_pin_mode(uint8_t pin, uint8_t mode)
 
 uint8_t hal_pin_read(uint8_t pin)
 {
+    /* the application's pins first: single-instruction port reads (read twice or more per tick) */
+    switch (pin) {
+    case HAL_PIN_PEDAL_LEFT:
+        return (PIND & (1 << HAL_PIN_PEDAL_LEFT)) ? 1u : 0u;
+    case HAL_PIN_PEDAL_RIGHT:
+        return (PIND & (1 << HAL_PIN_PEDAL_RIGHT)) ? 1u : 0u;
+    case HAL_PIN_RUN_PERMIT:
+        return (PIND & (1 << HAL_PIN_RUN_PERMIT)) ? 1u : 0u;
+    default:
+        break;
+    }
     uint8_t bit;
     volatile uint8_t *in = pin_reg(pin, &bit);
     return (in && (*in & bit)) ? 1u : 0u;
@@ -205,6 +219,23 @@ uint8_t hal_pin_read(uint8_t pin)
 
 void hal_pin_write(uint8_t pin, uint8_t level)
 {
+    /* the run permit and the LED (four writes per tick): SBI / CBI, atomic by themselves */
+    if (pin == HAL_PIN_RUN_PERMIT) {
+        if (level) {
+            PORTD |= (1 << HAL_PIN_RUN_PERMIT);
+        } else {
+            PORTD &= (uint8_t)~(1 << HAL_PIN_RUN_PERMIT);
+        }
+        return;
+    }
+    if (pin == HAL_PIN_LED) {
+        if (level) {
+            PORTB |= (1 << (HAL_PIN_LED - 8));
+        } else {
+            PORTB &= (uint8_t)~(1 << (HAL_PIN_LED - 8));
+        }
+        return;
+    }
     uint8_t bit;
     volatile uint8_t *in = pin_reg(pin, &bit);
     if (in) {
@@ -214,12 +245,74 @@ void hal_pin_write(uint8_t pin, uint8_t level)
 
 /* ---- ADC ------------------------------------------------------------------------------------ */
 
+/* The force channels A0..A2 are converted in a round that Timer0's compare B starts ADC_LEAD_COUNTS
+ * (120 us) before each tick, chained by the ADC interrupt (3 x 26 us) and latched there, so loop()
+ * finds them ready instead of waiting 3 x 416 cycles for them. A round only starts while the
+ * application is idle (between two loop() runs); a loop() that finds no fresh round (it began late, or
+ * the first one) converts the channels itself, blocking, as before. Either way loop() sees samples
+ * taken after the previous loop() ended: the lockstep board runner applies a tick's inputs before this
+ * point (sim/avr_board/raess_avr_board.c, ADC_LEAD_CYCLES). */
+#define ADC_ROUND_CHANNELS 3u
+#define ADC_MUX(ch) ((uint8_t)((1 << REFS0) | (ch))) /* AVCC reference */
+
+static volatile uint8_t g_app_busy = 1; /* setup() or loop() is running: no round starts */
+static volatile uint8_t g_adc_busy;     /* a round is converting */
+static volatile uint8_t g_adc_fresh;    /* a complete round waits for the next loop() */
+static volatile uint8_t g_adc_ch;
+static volatile uint16_t g_adc_val[ADC_ROUND_CHANNELS];
+static uint8_t g_adc_latched; /* this loop() reads the round's values */
+
+ISR(TIMER0_COMPB_vect)
+{
+    if (g_app_busy || g_adc_busy) {
+        return;
+    }
+    g_adc_busy = 1;
+    g_adc_fresh = 0;
+    g_adc_ch = 0;
+    ADMUX = ADC_MUX(0);
+    ADCSRA |= (1 << ADSC) | (1 << ADIE);
+}
+
+ISR(ADC_vect)
+{
+    const uint8_t ch = g_adc_ch;
+    g_adc_val[ch] = ADC;
+    if (ch + 1u < ADC_ROUND_CHANNELS) {
+        g_adc_ch = (uint8_t)(ch + 1u);
+        ADMUX = ADC_MUX(ch + 1u);
+        ADCSRA |= (1 << ADSC);
+    } else {
+        ADCSRA &= (uint8_t)~(1 << ADIE);
+        g_adc_busy = 0;
+        g_adc_fresh = 1;
+    }
+}
+
+/* loop() is about to run: no new round from here; take the fresh one (waiting for one in progress) */
+static void adc_claim(void)
+{
+    g_app_busy = 1; /* one byte: atomic against the compare B interrupt */
+    for (uint16_t spin = 0; g_adc_busy; spin++) {
+        if (spin > 2000u) { /* a round takes < 100 us, this is ~1 ms: the ADC interrupt did not come */
+            ADCSRA &= (uint8_t)~(1 << ADIE);
+            g_adc_busy = 0;
+            g_adc_fresh = 0;
+        }
+    }
+    g_adc_latched = g_adc_fresh;
+    g_adc_fresh = 0;
+}
+
 uint16_t hal_adc_read(uint8_t ch)
 {
     if (ch > 5) {
         return 0;
     }
-    ADMUX = (uint8_t)((1 << REFS0) | ch); /* AVCC reference */
+    if (ch < ADC_ROUND_CHANNELS && g_adc_latched) {
+        return g_adc_val[ch];
+    }
+    ADMUX = ADC_MUX(ch);
     ADCSRA |= (1 << ADSC);
     while (ADCSRA & (1 << ADSC)) {
         /* 13 ADC clocks at 500 kHz: 26 us (416 CPU cycles) */
@@ -399,7 +492,9 @@ int main(void)
             last = now;
             GPIOR1 = (uint8_t)now; /* for the board runner: which tick this loop() is */
             GPIOR2 = (uint8_t)(now >> 8);
+            adc_claim();
             loop(); /* once per 1 ms tick, as natively */
+            g_app_busy = 0;
         }
         cli();
         if (hal_millis() == last) {

@@ -90,7 +90,7 @@ def main() -> list[str]:
     lp, flt, imu = rep["loop"], rep["filter"], rep["imu_read"]
     stack_room = SRAM - ram
     per_tick = lp["wall"] / lp["n"]
-    per_step = flt["active"] / flt["n"] / 2  # a FILTER segment is two axes
+    per_step = flt["active"] / flt["n"]  # a FILTER segment is one axis step
     lines = [
         f"AVR image {ELF.relative_to(ROOT)}, emulated ATmega328P at 16 MHz, {lp['n']} ticks "
         f"(IMU motion, host heartbeat 50 Hz, lockstep)",

@@ -25,6 +25,7 @@ from raess.control.modes import Mode, Situation, decide
 from raess.devices.robot import RobotState, describe_safety
 from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
 from raess.geometry import rotvec_to_matrix
+from raess.host_clock import host_uptime_ms
 from raess.instrument_estimate import InstrumentEstimate
 from raess.session import Session
 
@@ -89,7 +90,6 @@ class ControlLoop:
     limits: list[SpeedLimit] = field(default_factory=list)
     endoscope: EndoscopeState | None = None
     cleaning: LensCleaning | None = None
-    _t0: float = 0.0
     _next_hb: float = 0.0
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
@@ -102,7 +102,6 @@ class ControlLoop:
     def __post_init__(self) -> None:
         rate = 125.0 if self.cfg["robot"]["controller"].startswith("3") else 500.0
         self.period = 1.0 / rate
-        self._t0 = self.clock()
         if self.session is not None:
             self._commands = open(self.session.dir / "commands.jsonl", "a", buffering=1)  # noqa: SIM115
 
@@ -130,9 +129,7 @@ class ControlLoop:
     def _heartbeat(self, now: float) -> None:
         if now >= self._next_hb:
             state = {Mode.FOLLOW: "FOLLOWING", Mode.CLEANING: "CLEANING", Mode.HOLD: "HOLD", Mode.STOPPED: "HOLD"}
-            self.link.send(
-                "HostHeartbeat", HostState=state[self.mode], HostUptimeMs=int((now - self._t0) * 1000) % 2**32
-            )
+            self.link.send("HostHeartbeat", HostState=state[self.mode], HostUptimeMs=host_uptime_ms(now))
             self._next_hb = now + 1.0 / 50  # 50 Hz (architecture note, timing budget)
 
     def situation(self, robot: RobotState, now: float) -> Situation:

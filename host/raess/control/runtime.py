@@ -22,6 +22,7 @@ from raess.devices.robot import RobotClient, describe_safety
 from raess.devices.tracker import TrackerClient
 from raess.fixtures import FixtureSet
 from raess.fixtures.force import ForceFixture
+from raess.host_clock import host_uptime_ms
 from raess.protocol import ProtocolError
 from raess.session import Session
 from raess.sockpath import socket_path
@@ -132,7 +133,7 @@ class HostRuntime:
                 self.loop.operator.clean_requested = True
                 reply({"ok": True, "reply": "lens cleaning requested"})
             elif name == "stop":
-                self.link.send("StopRequest", Source="CONSOLE", HostUptimeMs=int(time.monotonic() * 1000) % 2**32)
+                self.link.send("StopRequest", Source="CONSOLE", HostUptimeMs=host_uptime_ms())
                 reply({"ok": True, "reply": "stop sent"})
             elif name == "clear_stop":
                 self._command("StopClearReq", reply, ClearReason=str(c["reason"]))

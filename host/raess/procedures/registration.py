@@ -50,6 +50,11 @@ def register_tracker(svc: Service, n_poses: int = 10, marker: str = "endoscope")
         g = transform(rotvec_to_matrix(reached.tcp_pose[3:]), reached.tcp_pose[:3] * 1000.0)
         pairs.append((g, svc.mean_pose(marker)))
     svc.move_to(centre)
+    with svc.keepalive():  # the solution takes ~100 ms: the firmware's host timeout
+        return _solve(pairs, centre)
+
+
+def _solve(pairs: list[tuple[np.ndarray, np.ndarray]], centre: np.ndarray) -> TrackerRegistration:
     try:
         he = calibrate_marker_to_tcp(pairs)
     except ValueError as exc:

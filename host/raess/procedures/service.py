@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from raess.bus import Link, Received
 from raess.devices.robot import RobotClient
 from raess.devices.tracker import TrackerClient, TrackerFrame
+from raess.host_clock import host_uptime_ms
 
 
 class ProcedureError(RuntimeError):
@@ -33,13 +34,12 @@ class Service:
     period_s: float = 0.008
     frames: list[TrackerFrame] = field(default_factory=list)
     on_frame: list[Callable[[Received], None]] = field(default_factory=list)
-    _t0: float = field(default_factory=time.monotonic)
     _next_hb: float = 0.0
 
     def tick(self) -> None:
         now = time.monotonic()
         if now >= self._next_hb:
-            self.link.send("HostHeartbeat", HostState="READY", HostUptimeMs=int((now - self._t0) * 1000) % 2**32)
+            self.link.send("HostHeartbeat", HostState="READY", HostUptimeMs=host_uptime_ms(now))
             self._next_hb = now + 0.02
         while (r := self.link.poll(0.0)) is not None:
             if isinstance(r, Received):

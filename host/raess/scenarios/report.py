@@ -102,6 +102,10 @@ def make_report(session: Path, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     events = _events(session / "events.jsonl")
     scenario = next((e for e in events if e.get("kind") == "scenario"), {})
+    if scenario.get("name") == "fixture-position":
+        from raess.scenarios.fixture_position import make_fixture_position_report
+
+        return make_fixture_position_report(session, out)
     if scenario.get("name") == "registration":
         from raess.scenarios.registration import make_registration_report
 

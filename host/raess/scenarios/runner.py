@@ -40,6 +40,7 @@ class Scenario:
 
 
 SCENARIOS = {
+    "fixture-position": Scenario("fixture-position", "idle", 14.0, 8.0, "paper 1 Fig. 9: speed across the buffer"),
     "registration": Scenario("registration", "idle", 0.0, 0.0, "paper 1 Fig. 11: registration over placements"),
     "tracking": Scenario("tracking", "wander", 30.0, 8.0, "paper 1 Fig. 10 / Table 4: free-space following"),
     "tracking-in-fixture": Scenario(
@@ -65,6 +66,10 @@ def prepare_host(cfg, endpoints: dict, session: Session, ctl, quick: bool, log=p
     ``ctl`` is the world's control socket (the simulated surgeon traces the rim); with real devices the
     surgeon does it by hand while the same code records.
     """
+    from raess.realtime import try_realtime
+
+    # the procedures carry the heartbeat as much as the loop does: real-time scheduling from here on
+    session.event("scheduling", text=try_realtime())
     devices = Devices.open(cfg, endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
     try:
         return _prepare(cfg, devices, session, ctl, quick, log)
@@ -83,8 +88,9 @@ def _prepare(
     svc.clear_power_on_stop()
     log("registering tracker to robot (hand-eye)")
     reg = register_tracker(svc, n_poses=8 if quick else 12)
-    reg.save(session.dir / "registration.json")
-    session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
+    with svc.keepalive():
+        reg.save(session.dir / "registration.json")
+        session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
     log(f"registration FRE {reg.fre_mm:.3f} mm; tracing the nostril rim")
     ctl.call("scenario", name="trace-rim")
     pts = collect_rim(svc, reg.robot_from_tracker, 6.5)
@@ -111,6 +117,12 @@ def close_runtime(runtime: HostRuntime) -> None:
             f()
 
 
+def _session_events(session: Session) -> list[dict[str, Any]]:
+    import json
+
+    return [json.loads(x) for x in (session.dir / "events.jsonl").read_text().splitlines() if x.strip()]
+
+
 def run_scenario(
     name: str, report_dir: Path | None, quick: bool, session_root: str = "sessions", robot_host: str | None = None
 ) -> Path:
@@ -132,6 +144,12 @@ def run_scenario(
         runtime = prepare_host(
             cfg, world.endpoints, session, ctl, quick, log=lambda m: print(f"[{name}] {m}", flush=True)
         )
+        if name == "fixture-position":
+            from raess.scenarios.fixture_position import probe_policy
+
+            nostril = next(e for e in _session_events(session) if e.get("kind") == "nostril")
+            runtime.loop.policy = probe_policy(np.array(nostril["centre_mm"]), np.array(nostril["normal"]),
+                                               runtime.loop.period, cfg["fixture"]["v0_mm_s"])  # fmt: skip
         duration = sc.follow_quick_s if quick else sc.follow_s
         print(f"[{name}] following for {duration:.0f} s ({sc.description})", flush=True)
         ctl.call("scenario", name=sc.hand)

@@ -172,7 +172,8 @@ class WorldProcess:
     def run(self) -> int:
         from raess.realtime import try_realtime
 
-        self.world.event("scheduling", text=try_realtime(25))  # the permit path outranks the host
+        # the world loop only (the permit path): all-FIFO threads of one Python process convoy on the GIL
+        self.world.event("scheduling", text=try_realtime(25))
         t0 = time.monotonic()
         tick = 0
         try:
