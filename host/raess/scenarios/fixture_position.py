@@ -66,9 +66,11 @@ def make_fixture_position_report(session: Path, out: Path) -> dict[str, Any]:
     nostril = next(e for e in events if e.get("kind") == "nostril")
     c, n, r0 = np.array(nostril["centre_mm"]), np.array(nostril["normal"]), float(nostril["radius_mm"])
     tan_t = math.tan(math.radians(fx["asymptote_deg"]))
-    rows = list(csv.DictReader(open(session / "world" / "world.csv")))  # noqa: SIM115
+    # the robot's own record, on the controller's clock (the world loop's nominal clock stretches under load)
+    with open(session / "world" / "robot" / "ur5_truth.csv") as f:
+        rows = list(csv.DictReader(f))
     t = np.array([float(r["t"]) for r in rows])
-    tip = np.array([[float(r["tip_x"]), float(r["tip_y"]), float(r["tip_z"])] for r in rows])
+    tip = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in rows]) * 1000.0
     d = tip - c
     z = d @ n
     radial = np.linalg.norm(d - np.outer(z, n), axis=1)
@@ -78,15 +80,29 @@ def make_fixture_position_report(session: Path, out: Path) -> dict[str, Any]:
     # same k_1 / k_2, the allowed speed is the law at the larger of the two ratios (the minimum speed wins).
     k_axis = radial / r0
     k = np.maximum(k_pos, k_axis)
-    speed = np.linalg.norm(np.gradient(tip, t, axis=0), axis=1)
-    # the outward phase: near the probe height, moving away from the axis
-    sel = (np.abs(z - PROBE_HEIGHT_MM) < 1.0) & (np.gradient(radial, t) > 0.05)
+    # the robot's 0.1 mm repeatability noise differentiated at the servo rate is large: smooth first
+    from scipy.signal import savgol_filter
+
+    dt = float(np.median(np.diff(t)))
+    speed = np.linalg.norm(savgol_filter(tip, 9, 2, deriv=1, delta=dt, axis=0), axis=1)
+    # the following window: the world's pedal events, mapped to the robot's clock through world.csv
+    from raess.scenarios.report import _events, _follow_windows
+
+    with open(session / "world" / "world.csv") as f:
+        wrows = list(csv.DictReader(f))
+    wt = np.array([float(r["t"]) for r in wrows])
+    rt = np.array([float(r["robot_t"]) for r in wrows])
+    following = np.zeros(len(t), bool)
+    for a, b in _follow_windows(_events(session / "world" / "world_events.jsonl")):
+        ra, rb = np.interp([a, min(b, wt[-1])], wt, rt)
+        following |= (t >= ra) & (t <= rb)
+    sel = following & (np.abs(z - PROBE_HEIGHT_MM) < 1.0) & (np.gradient(radial, t) > 0.05)
     law = SpeedLaw(fx["speed_law"], fx["v0_mm_s"], fx["vlim_mm_s"])
     k1, k2 = fx["position"]["k1"], fx["position"]["k2"]
     expected = np.array([law(float(ki), k1, k2) for ki in k[sel]])
     err = speed[sel] - expected
     summary = {"scenario": "fixture-position", "session": str(session), "samples": int(sel.sum()),
-               "max_k": float(k[np.abs(z - PROBE_HEIGHT_MM) < 1.0].max()) if sel.any() else None,
+               "max_k": float(k[following].max()) if following.any() else None,
                "speed_vs_law_mean_abs_mm_s": float(np.mean(np.abs(err))) if sel.any() else None,
                "binding": "axis_line" if bool(sel.any() and np.mean(k_axis[sel] >= k_pos[sel]) > 0.5) else "position",
                "k1": k1, "k2": k2, "v0_mm_s": fx["v0_mm_s"], "vlim_mm_s": fx["vlim_mm_s"],

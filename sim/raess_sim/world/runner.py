@@ -181,7 +181,7 @@ class WorldProcess:
                 tick += 1
                 deadline = t0 + tick * 0.001
                 t = tick * 0.001
-                inputs = self.world.step(t, np.asarray(self.ur5.tcp_pose()))
+                inputs = self.world.step(t, np.asarray(self.ur5.tcp_pose()), robot_t=self.ur5.ctrl.t)
                 try:
                     self.simio.send_inputs(inputs)
                     if self.wc.lockstep:

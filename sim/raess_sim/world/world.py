@@ -70,7 +70,7 @@ class World:
         if self.record_dir is not None:
             self.record_dir.mkdir(parents=True, exist_ok=True)
             self._gt = open(self.record_dir / "world.csv", "a", buffering=1)  # noqa: SIM115
-            self._gt.write("t,instr_x,instr_y,instr_z,tip_x,tip_y,tip_z,fx,fy,fz,f_mag,permit,left,right\n")
+            self._gt.write("t,instr_x,instr_y,instr_z,tip_x,tip_y,tip_z,fx,fy,fz,f_mag,permit,left,right,robot_t\n")
             self._events = open(self.record_dir / "world_events.jsonl", "a", buffering=1)  # noqa: SIM115
 
     # ---- commands (operator, scenario, fault injection) ---------------------------------------------
@@ -107,8 +107,11 @@ class World:
         self.event("scenario", name=name)
 
     # ---- the step ------------------------------------------------------------------------------------
-    def step(self, t: float, tcp_pose_m: np.ndarray, dt: float = 0.001) -> Inputs:
-        """Advance to time t (s) with the robot at ``tcp_pose_m``; returns the firmware's input image."""
+    def step(self, t: float, tcp_pose_m: np.ndarray, dt: float = 0.001, robot_t: float = float("nan")) -> Inputs:
+        """Advance to time t (s) with the robot at ``tcp_pose_m``; returns the firmware's input image.
+
+        ``robot_t`` (the robot controller's clock at that pose) is recorded so reports can align the world's
+        events with the robot's own record."""
         with self._lock:
             self.t = t
             self.tcp = self.scene.tcp_matrix(tcp_pose_m)
@@ -131,7 +134,7 @@ class World:
                 self._gt.write(
                     f"{t:.4f},{p[0]:.3f},{p[1]:.3f},{p[2]:.3f},{self.tip_mm[0]:.3f},{self.tip_mm[1]:.3f},"
                     f"{self.tip_mm[2]:.3f},{f[0]:.4f},{f[1]:.4f},{f[2]:.4f},{np.linalg.norm(f):.4f},"
-                    f"{int(self.permit)},{int(self.left.pressed_at(t))},{int(self.right.pressed_at(t))}\n"
+                    f"{int(self.permit)},{int(self.left.pressed_at(t))},{int(self.right.pressed_at(t))},{robot_t:.4f}\n"
                 )
             return inputs
 
