@@ -19,13 +19,14 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import queue
 import socket
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
+
+from raess.unix_listener import UnixListener
 
 
 @dataclass
@@ -42,22 +43,7 @@ class OperatorSocket:
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
     def __post_init__(self) -> None:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.path)
-        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        self._sock.bind(self.path)
-        self._sock.listen(4)
-        self._stop = threading.Event()
-        threading.Thread(target=self._accept, name="operator-socket", daemon=True).start()
-
-    def _accept(self) -> None:
-        self._sock.settimeout(0.2)
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._sock.accept()
-            except (TimeoutError, OSError):
-                continue
-            threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
+        self._listener = UnixListener(self.path, self._serve, "operator-socket")
 
     def _serve(self, conn: socket.socket) -> None:
         f = conn.makefile("rwb", buffering=0)
@@ -105,14 +91,7 @@ class OperatorSocket:
                 return out
 
     def close(self) -> None:
-        from raess.sockpath import release
-
-        self._stop.set()
-        self._sock.close()
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.path)
-        with contextlib.suppress(OSError):
-            release(self.path)
+        self._listener.close()
 
 
 class OperatorClient:

@@ -8,13 +8,12 @@ seconds), ``scenario`` (name), ``estop``, ``protective_stop``, ``shutdown``.
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 import socket
-import threading
 from collections.abc import Callable
 from typing import Any
+
+from raess.unix_listener import UnixListener
 
 Handler = Callable[[dict[str, Any]], Any]
 
@@ -23,23 +22,7 @@ class ControlServer:
     def __init__(self, path: str, handlers: dict[str, Handler]) -> None:
         self.path = path
         self.handlers = handlers
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(path)
-        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-        self._sock.bind(path)
-        self._sock.listen(4)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._accept, name="world-control", daemon=True)
-        self._thread.start()
-
-    def _accept(self) -> None:
-        self._sock.settimeout(0.2)
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._sock.accept()
-            except (TimeoutError, OSError):
-                continue
-            threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
+        self._listener = UnixListener(path, self._serve, "world-control")
 
     def _serve(self, conn: socket.socket) -> None:
         with conn, conn.makefile("rwb", buffering=0) as f:
@@ -58,11 +41,7 @@ class ControlServer:
                     return
 
     def close(self) -> None:
-        self._stop.set()
-        self._sock.close()
-        self._thread.join(2)
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(self.path)
+        self._listener.close()
 
 
 class ControlClient:

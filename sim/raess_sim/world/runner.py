@@ -214,7 +214,6 @@ class WorldProcess:
             lambda: self.tracker.stop(),
             lambda: self.ur5.stop(),
             lambda: release(self.simio.path),
-            lambda: release(self.control.path),
             lambda: self.world.event("world_stopped"),
             lambda: self.world.close(),
         ):
