@@ -11,6 +11,7 @@ each answered by one ``{"reply": ..., "ok": bool}`` line (possibly after the fir
 * ``set_param`` {name, value} — a firmware parameter (authenticated ConfigCmd), validated against the
   configuration schema first; the firmware's CmdAck (OK or the nack reason) is the reply
 * ``strategy`` {d_ie_mm, theta_ie_deg} — the tracking strategy (paper 1 Table 3)
+* ``load_path`` {file} — a planned path (answered "not available" until planned-path execution lands)
 
 Commands are queued and executed by the control loop between cycles, never concurrently with it.
 """

@@ -162,6 +162,9 @@ class HostRuntime:
                     reply({"ok": True, "reply": f"strategy {c['d_ie_mm']} mm / {c['theta_ie_deg']} deg"})
                 else:
                     reply({"ok": False, "reply": "this tracking policy has no strategies"})
+            elif name == "load_path":
+                # planned-path execution (paper 2's C->D stage) is the console issue's remaining part
+                reply({"ok": False, "reply": "planned-path execution is not available in this version"})
             else:
                 reply({"ok": False, "reply": f"unknown command {name!r}"})
         except (KeyError, ValueError, TypeError) as exc:
