@@ -182,14 +182,19 @@ class ControlLoop:
         self.mode, self.reason = mode, reason
         tip = robot.tcp_mm
         axis = self._scope_axis(robot)
-        state = EndoscopeState(tip, axis, robot.tcp_speed[:3] * 1000.0)
-        ev = self.fixtures.evaluate(state)
-        self.limit, self.limits, self.endoscope = ev.limit, ev.limits, state
-        v = np.zeros(3)
         moving = mode in (Mode.FOLLOW, Mode.CLEANING)
         if not moving or self._ref_mm is None or np.linalg.norm(self._ref_mm - tip) > self.max_ref_lead_mm:
             self._ref_mm = tip.copy()  # (re)engage from where the robot is, never from a stale reference
         ref = self._ref_mm
+        state = EndoscopeState(tip, axis, robot.tcp_speed[:3] * 1000.0)
+        # the servo follows the commanded reference with a lag (lookahead): the robot will be where the
+        # reference is, so the fixtures judge both and the more restrictive wins (measured: judging the tip
+        # alone let the robot run ~v * lookahead past k_2)
+        ref_state = EndoscopeState(ref, axis, state.velocity_mm_s)
+        ev_tip, ev = self.fixtures.evaluate(state), self.fixtures.evaluate(ref_state)
+        if ev_tip.limit.speed_mm_s < ev.limit.speed_mm_s:
+            ev = ev_tip
+        self.limit, self.limits, self.endoscope = ev.limit, ev.limits, state
         target = None
         instrument = self.estimate.position(now) if self.estimate.ready else None
         if mode is Mode.FOLLOW and instrument is not None:
@@ -201,7 +206,7 @@ class ControlLoop:
                 self.cleaning = LensCleaning(tip, -self.nasal_axis, **self._cleaning_args())
             v = self.cleaning.velocity(ref, self.period, ev.limit.speed_mm_s)
         if mode in (Mode.FOLLOW, Mode.CLEANING):
-            v = self.fixtures.constrain(state, v)
+            v = self.fixtures.constrain(state, self.fixtures.constrain(ref_state, v))
             speed = float(np.linalg.norm(v))
             if speed > ev.limit.speed_mm_s > 0:
                 v = v * (ev.limit.speed_mm_s / speed)

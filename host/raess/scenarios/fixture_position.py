@@ -122,9 +122,10 @@ def make_fixture_position_report(session: Path, out: Path) -> dict[str, Any]:
     fig.tight_layout()
     fig.savefig(out / "speed_vs_k.png", dpi=110)
     plt.close(fig)
-    (out / "README.md").write_text(
-        f"# Report: fixture-position\n\nmax k reached {summary['max_k']:.3f} (k2 = {k2}); mean |speed - law| "
-        f"{summary['speed_vs_law_mean_abs_mm_s']:.2f} mm/s over {summary['samples']} samples.\n\n"
-        "![speed vs k](speed_vs_k.png)\n"
-    )
+    if summary["samples"]:
+        text = (f"max k reached {summary['max_k']:.3f} (k2 = {k2}); mean |speed - law| "
+                f"{summary['speed_vs_law_mean_abs_mm_s']:.2f} mm/s over {summary['samples']} samples.")  # fmt: skip
+    else:
+        text = "no outward motion was recorded while the pedal was held (see the session's commands.jsonl)."
+    (out / "README.md").write_text(f"# Report: fixture-position\n\n{text}\n\n![speed vs k](speed_vs_k.png)\n")
     return summary

@@ -172,3 +172,51 @@ def test_zero_allowed_speed_means_no_motion(rig) -> None:
     run(loop, fw, clock, 10)
     for a, b in zip(robot.servo, robot.servo[1:], strict=False):
         assert np.allclose(a[:3], b[:3])
+
+
+class Wall:
+    """A fixture with a wall at x = X (mm): full speed up to it (no buffer layer: the hardest case for a
+    lagging servo), and motion towards the wall removed at and past it."""
+
+    name = "wall"
+
+    def __init__(self, x: float) -> None:
+        self.x = x
+
+    def limit(self, state: EndoscopeState) -> SpeedLimit:
+        gap = self.x - state.tip_mm[0]
+        return SpeedLimit(20.0, "wall", "safe" if gap > 0 else "danger")
+
+    def constrain(self, state: EndoscopeState, v: np.ndarray) -> np.ndarray:
+        if state.tip_mm[0] >= self.x and v[0] > 0:
+            v = v.copy()
+            v[0] = 0.0
+        return v
+
+
+@dataclass
+class LaggingRobot(FakeRobot):
+    """Moves a fifth of the way to the commanded pose per cycle, like a servo with lookahead."""
+
+    def servo_l(self, pose, dt, lookahead=0.1, gain=300.0) -> bool:
+        self.servo.append(np.asarray(pose))
+        self.tcp = self.tcp + 0.2 * (np.asarray(pose, float) - self.tcp)
+        return True
+
+
+def test_a_lagging_robot_is_not_driven_past_the_fixture(rig) -> None:
+    loop, fw, _, _, clock = rig
+    robot = LaggingRobot(clock)
+    loop.robot = robot
+    wall_x = robot.tcp[0] * 1000 + 10.0
+    loop.fixtures = FixtureSet([Wall(wall_x)])
+
+    class FarAway(Policy):
+        def target(self, instrument_mm, axis, tip_mm):
+            return tip_mm + np.array([100.0, 0.0, 0.0])  # always beyond the wall
+
+    loop.policy = FarAway()
+    run(loop, fw, clock, 200)
+    assert loop.mode is Mode.FOLLOW
+    # at most one servo step (20 mm/s x 8 ms) past the wall: the fixtures judge the position before the step
+    assert robot.tcp[0] * 1000 <= wall_x + 20.0 * loop.period + 1e-6, robot.tcp[0] * 1000 - wall_x
