@@ -38,6 +38,8 @@
 #include <sim_io.h>
 #include <sim_irq.h>
 
+#include "simio_wire.h"
+
 DEFINE_FIFO(uint16_t, uart_fifo); /* the inline accessors of avr_uart_t.input */
 
 #define F_CPU 16000000u
@@ -55,14 +57,6 @@ DEFINE_FIFO(uint16_t, uart_fifo); /* the inline accessors of avr_uart_t.input */
 #define LOCKSTEP_CYCLES_PER_BYTE 40u
 
 enum { MARK_IDLE = 0, MARK_TICK = 1, MARK_FILTER = 2, MARK_IMU_READ = 3, MARKS = 4 };
-enum {
-    SIMIO_VERSION = 1,
-    SIMIO_HELLO = 0x01,
-    SIMIO_INPUTS = 0x10,
-    SIMIO_STEP = 0x11,
-    SIMIO_OUTPUTS = 0x20,
-    SIMIO_STEP_DONE = 0x21
-};
 
 static volatile sig_atomic_t g_stop;
 static avr_t *g_avr;
@@ -210,29 +204,6 @@ static uint32_t g_out_sent_ms;
 static bool g_loop_seen;
 static uint32_t g_loop_ms;
 
-static void put_u16(uint8_t *p, uint16_t v)
-{
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
-}
-
-static void put_u32(uint8_t *p, uint32_t v)
-{
-    for (int i = 0; i < 4; i++) {
-        p[i] = (uint8_t)(v >> (8 * i));
-    }
-}
-
-static uint16_t get_u16(const uint8_t *p)
-{
-    return (uint16_t)(p[0] | (p[1] << 8));
-}
-
-static uint32_t get_u32(const uint8_t *p)
-{
-    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
-}
-
 static void sio_send(const uint8_t *pkt, size_t n)
 {
     if (g_sio >= 0) {
@@ -242,9 +213,8 @@ static void sio_send(const uint8_t *pkt, size_t n)
 
 static void sio_send_outputs(uint8_t type)
 {
-    uint8_t pkt[8] = {type, SIMIO_VERSION};
-    put_u16(pkt + 2, g_dout);
-    put_u32(pkt + 4, g_loop_ms);
+    uint8_t pkt[SIMIO_SHORT_LEN];
+    simio_pack_outputs(pkt, type, g_dout, g_loop_ms);
     sio_send(pkt, sizeof(pkt));
     g_out_sent_ms = g_loop_ms;
     g_out_sent_once = true;
@@ -269,7 +239,8 @@ static int sio_open(const char *path)
         return -1;
     }
     g_sio = s;
-    uint8_t hello[8] = {SIMIO_HELLO, SIMIO_VERSION, 1 /* avr */, g_lockstep ? 1u : 0u, 0, 0, 0, 0};
+    uint8_t hello[SIMIO_SHORT_LEN];
+    simio_pack_hello(hello, 1 /* avr */, g_lockstep, 0);
     sio_send(hello, sizeof(hello));
     return 0;
 }
@@ -323,15 +294,14 @@ static bool sio_poll(uint32_t *until)
             sio_lost();
             return false;
         }
-        if (n == 38 && pkt[1] == SIMIO_VERSION && pkt[0] == SIMIO_INPUTS) {
-            for (int i = 0; i < 6; i++) {
-                g_adc[i] = get_u16(pkt + 8 + 2 * i);
-            }
-            g_din = get_u16(pkt + 20);
-            memcpy(g_imu, pkt + 22, sizeof(g_imu));
+        simio_inputs_t in;
+        const int kind = simio_parse(pkt, (size_t)n, &in, until);
+        if (kind == SIMIO_INPUTS) {
+            memcpy(g_adc, in.adc, sizeof(g_adc));
+            g_din = in.din;
+            memcpy(g_imu, in.imu, sizeof(g_imu));
             apply_inputs();
-        } else if (n == 8 && pkt[1] == SIMIO_VERSION && pkt[0] == SIMIO_STEP) {
-            *until = get_u32(pkt + 4);
+        } else if (kind == SIMIO_STEP) {
             return true;
         } else {
             g_sio_bad++; /* wrong length, version or type: dropped and counted */

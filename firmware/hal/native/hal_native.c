@@ -19,6 +19,7 @@
 #include <unistd.h>
 
 #include "hal.h"
+#include "simio_wire.h"
 #include "native.h"
 #include "raess_config.h"
 
@@ -231,14 +232,6 @@ bool hal_can_write(const hal_frame_t *f)
 
 /* ---- sim-I/O: inputs, outputs, lockstep ---------------------------------------------------- */
 
-enum {
-    SIMIO_VERSION = 1,
-    SIMIO_HELLO = 0x01,
-    SIMIO_INPUTS = 0x10,
-    SIMIO_STEP = 0x11,
-    SIMIO_OUTPUTS = 0x20,
-    SIMIO_STEP_DONE = 0x21
-};
 
 static int g_simio = -1;
 static bool g_simio_closed;
@@ -250,29 +243,6 @@ static uint8_t g_imu[14];
 static uint16_t g_dout;
 static uint32_t g_out_sent_ms;
 static bool g_out_sent_once;
-
-static void put_u16(uint8_t *p, uint16_t v)
-{
-    p[0] = (uint8_t)v;
-    p[1] = (uint8_t)(v >> 8);
-}
-
-static void put_u32(uint8_t *p, uint32_t v)
-{
-    for (int i = 0; i < 4; i++) {
-        p[i] = (uint8_t)(v >> (8 * i));
-    }
-}
-
-static uint16_t get_u16(const uint8_t *p)
-{
-    return (uint16_t)(p[0] | (p[1] << 8));
-}
-
-static uint32_t get_u32(const uint8_t *p)
-{
-    return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24);
-}
 
 static void simio_send(const uint8_t *pkt, size_t n)
 {
@@ -287,12 +257,9 @@ static void simio_send(const uint8_t *pkt, size_t n)
 
 static void simio_send_outputs(uint8_t type)
 {
-    uint8_t pkt[8];
+    uint8_t pkt[SIMIO_SHORT_LEN];
     const uint32_t now = hal_millis();
-    pkt[0] = type;
-    pkt[1] = SIMIO_VERSION;
-    put_u16(pkt + 2, g_dout);
-    put_u32(pkt + 4, now);
+    simio_pack_outputs(pkt, type, g_dout, now);
     simio_send(pkt, sizeof(pkt));
     g_out_sent_ms = now;
     g_out_sent_once = true;
@@ -317,8 +284,8 @@ int native_simio_open(const char *path, bool lockstep)
         return -1;
     }
     g_simio = s;
-    uint8_t hello[8] = {SIMIO_HELLO, SIMIO_VERSION, 0 /* native */, lockstep ? 1u : 0u, 0, 0, 0, 0};
-    put_u32(hello + 4, hal_millis());
+    uint8_t hello[SIMIO_SHORT_LEN];
+    simio_pack_hello(hello, 0 /* native */, lockstep, hal_millis());
     simio_send(hello, sizeof(hello));
     return 0;
 }
@@ -369,14 +336,13 @@ bool native_simio_poll(int timeout_ms, uint32_t *step)
             simio_lost(); /* the world closed the socket */
             return false;
         }
-        if (n == 38 && pkt[1] == SIMIO_VERSION && pkt[0] == SIMIO_INPUTS) { /* sim-io.md: INPUTS is 38 bytes */
-            for (int i = 0; i < 6; i++) {
-                g_adc[i] = get_u16(pkt + 8 + 2 * i);
-            }
-            g_din = get_u16(pkt + 20);
-            memcpy(g_imu, pkt + 22, sizeof(g_imu));
-        } else if (n == 8 && pkt[1] == SIMIO_VERSION && pkt[0] == SIMIO_STEP) {
-            *step = get_u32(pkt + 4);
+        simio_inputs_t in;
+        const int kind = simio_parse(pkt, (size_t)n, &in, step);
+        if (kind == SIMIO_INPUTS) {
+            memcpy(g_adc, in.adc, sizeof(g_adc));
+            g_din = in.din;
+            memcpy(g_imu, in.imu, sizeof(g_imu));
+        } else if (kind == SIMIO_STEP) {
             return true;
         } else {
             g_simio_bad++; /* wrong length, version or type: dropped and counted */
