@@ -58,6 +58,9 @@ def cmd_bus_replay(args: argparse.Namespace) -> int:
         for msg, name, signals in decode_log(args.log):
             body = _fmt_signals(signals) if isinstance(signals, dict) else f"!! {signals}"
             print(f"{msg.timestamp:17.6f} {msg.arbitration_id:03X} {name:<14} {body}")
+    except BrokenPipeError:  # the reader went away (``| head``): nothing left to say
+        sys.stderr.close()
+        return 0
     except (OSError, ValueError) as exc:
         print(f"raess bus replay: {args.log}: {exc}", file=sys.stderr)
         return 2
