@@ -10,13 +10,13 @@ TOML := ../config/raess.toml
 B := build
 GEN := $(B)/gen
 LB := $(B)/lib
-CORE_SRC := $(addprefix src/,kalman.c debounce.c force.c safety.c e2e.c slcan.c)
+CORE_SRC := $(addprefix src/,kalman.c debounce.c force.c safety.c e2e.c slcan.c secoc.c)
 CORE_LIB := $(LB)/libraess_core.so
 # this checkout's host package, whatever the venv's editable install points at
 PYENV := PYTHONPATH=$(abspath ../host)$${PYTHONPATH:+:$$PYTHONPATH}
 
 WARN := -std=c11 -Wall -Wextra -Werror -pedantic -Wshadow -Wstrict-prototypes -Wdouble-promotion
-INC := -Isrc -Ihal -I$(GEN)
+INC := -Isrc -Ihal -Ihal/native -I$(GEN)
 APP_SRC := $(wildcard src/*.c)
 NATIVE_SRC := $(wildcard hal/native/*.c)
 AVR_SRC := $(wildcard hal/avr/*.c)
@@ -32,10 +32,12 @@ SAN := -fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-po
 AVR_CC := avr-gcc
 AVR_MCU := atmega328p
 # -flto -mcall-prologues and no inlining of small functions: ~3.5 KB less flash (the budget is 16 KB of the 32 KB, leaving the rest to a
-# bootloader and later features); the timing markers (hal_mark) do not depend on symbols
-AVR_OPT := -Os -flto -mcall-prologues -fno-inline-small-functions -mrelax -fno-move-loop-invariants -fno-tree-scev-cprop
+# bootloader and later features); -mstrict-X -fno-gcse -fno-tree-pre: another ~650 B (measured when the
+# SipHash MAC went in). The timing markers (hal_mark) do not depend on symbols.
+AVR_OPT := -Os -flto -mcall-prologues -fno-inline-small-functions -mrelax -fno-move-loop-invariants -fno-tree-scev-cprop \
+           -mstrict-X -fno-gcse -fno-tree-pre
 AVR_CFLAGS := $(WARN) -mmcu=$(AVR_MCU) -DF_CPU=16000000UL $(AVR_OPT) -ffunction-sections -fdata-sections \
-              -Isrc -Ihal -I$(GEN)/avr -I$(GEN) -MMD -MP
+              -Isrc -Ihal -Ihal/avr -I$(GEN)/avr -I$(GEN) -MMD -MP
 AVR_LDFLAGS := -mmcu=$(AVR_MCU) $(AVR_OPT) -Wl,--gc-sections
 # budgets (issue "Firmware: adaptive Kalman ..."): flash <= 16 KB, static RAM <= 1 KB
 AVR_FLASH_MAX := 16384
@@ -45,16 +47,22 @@ FUZZ_CC := clang
 FUZZ_CFLAGS := $(WARN) -O1 -g -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all $(INC) \
                -Itests
 
-.PHONY: all native avr avr-board test fuzz gen clean core-lib
+.PHONY: all native avr avr-board test fuzz gen clean core-lib FORCE
 all: native
 
 # ---- generated code -------------------------------------------------------------------------
 GEN_C := $(GEN)/raess.c $(GEN)/raess.h
 GEN_AVR_C := $(GEN)/avr/raess.c $(GEN)/avr/raess.h
 CONFIG_H := $(GEN)/raess_config.h
+KEY_H := $(GEN)/raess_key.h
+GEN_H := $(CONFIG_H) $(KEY_H)
+# the device key (secoc.h): a per-device file given at build time. Without KEY_FILE the build makes a
+# development key for this tree (keys/dev.key, git-ignored); PRODUCTION=1 demands a provisioned one.
+KEY_FILE ?= keys/dev.key
+PRODUCTION ?=
 VECTORS_C := $(GEN)/raess_vectors.c
 
-gen: $(GEN_C) $(GEN_AVR_C) $(CONFIG_H)
+gen: $(GEN_C) $(GEN_AVR_C) $(GEN_H)
 
 $(GEN)/raess.h: $(GEN)/raess.c
 $(GEN)/raess.c: $(DBC)
@@ -70,6 +78,11 @@ $(GEN)/avr/raess.c: $(DBC)
 $(CONFIG_H): $(TOML) $(DBC) tools/gen_config_header.py $(wildcard ../host/raess/config.py ../config/*.json)
 	$(PYENV) $(PY) tools/gen_config_header.py --config $(TOML) --dbc $(DBC) -o $@
 
+# always asked, rewritten only on change: a new KEY_FILE rebuilds what includes the key
+$(KEY_H): FORCE
+	@$(PYENV) $(PY) tools/gen_key_header.py --key-file $(KEY_FILE) -o $@ $(if $(PRODUCTION),--production)
+FORCE:
+
 $(VECTORS_C): tools/gen_vectors_c.py $(DBC) $(wildcard $(VECTORS)/*.json)
 	@test -d $(VECTORS) || { echo "firmware: no test vectors in $(VECTORS) (protocol/tools/gen_vectors.py writes them)"; exit 1; }
 	$(PYENV) $(PY) tools/gen_vectors_c.py --vectors $(VECTORS) --dbc $(DBC) -o $@
@@ -81,10 +94,10 @@ NATIVE_OBJ := $(patsubst %.c,$(NB)/%.o,$(APP_SRC) $(NATIVE_SRC)) $(NB)/gen/raess
 native: $(NB)/raess-fw
 $(NB)/raess-fw: $(NATIVE_OBJ)
 	$(CC) -o $@ $^ -lm
-$(NB)/src/%.o: src/%.c $(GEN_C) $(CONFIG_H)
+$(NB)/src/%.o: src/%.c $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) $(NOFLOAT) -c -o $@ $<
-$(NB)/hal/%.o: hal/%.c $(GEN_C) $(CONFIG_H)
+$(NB)/hal/%.o: hal/%.c $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) -c -o $@ $<
 $(NB)/gen/raess.o: $(GEN)/raess.c
@@ -111,8 +124,8 @@ $(AB)/raess-fw.elf: $(AVR_OBJ)
 	$(AVR_CC) $(AVR_LDFLAGS) -o $@ $^
 	@if avr-nm $@ | grep -qE ' (__addsf3|__mulsf3|__divsf3|__fixsfsi|__floatsisf)$$'; then \
 	  echo "firmware: floating point found in the AVR image"; exit 1; fi
-$(AB)/src/%.o $(AB)/hal/%.o: $(GEN_AVR_C) $(CONFIG_H)
-$(AB)/%.o: %.c $(GEN_AVR_C) $(CONFIG_H)
+$(AB)/src/%.o $(AB)/hal/%.o: $(GEN_AVR_C) $(GEN_H)
+$(AB)/%.o: %.c $(GEN_AVR_C) $(GEN_H) Makefile
 	@mkdir -p $(@D)
 	$(AVR_CC) $(AVR_CFLAGS) -c -o $@ $<
 $(AB)/gen/raess.o: $(GEN)/avr/raess.c
@@ -128,10 +141,10 @@ test: $(TB)/raess-tests $(CORE_LIB)
 	$(TB)/raess-tests
 $(TB)/raess-tests: $(TEST_OBJ)
 	$(CC) $(SAN) -o $@ $^ -lm
-$(TB)/%.o: %.c $(GEN_C) $(CONFIG_H)
+$(TB)/%.o: %.c $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) $(SAN) -O1 -Itests -c -o $@ $<
-$(TB)/gen/%.o: $(GEN)/%.c $(GEN_C) $(CONFIG_H)
+$(TB)/gen/%.o: $(GEN)/%.c $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) $(SAN) -O1 -Itests -c -o $@ $<
 
@@ -139,10 +152,10 @@ $(TB)/gen/%.o: $(GEN)/%.c $(GEN_C) $(CONFIG_H)
 core-lib: $(CORE_LIB)
 $(CORE_LIB): $(patsubst %.c,$(LB)/%.o,$(CORE_SRC)) $(LB)/tests/lib/core_api.o
 	$(CC) -shared -o $@ $^
-$(LB)/src/%.o: src/%.c $(GEN_C) $(CONFIG_H)
+$(LB)/src/%.o: src/%.c $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) $(NOFLOAT) -fPIC -c -o $@ $<
-$(LB)/tests/lib/%.o: tests/lib/%.c $(GEN_C) $(CONFIG_H)
+$(LB)/tests/lib/%.o: tests/lib/%.c $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(CC) $(NATIVE_CFLAGS) -fPIC -c -o $@ $<
 
@@ -162,10 +175,10 @@ fuzz: $(addprefix $(FB)/fuzz_,$(FUZZ_TARGETS)) $(FB)/accept_rate
 	  grep -E '^(Done|stat::number_of_executed_units|stat::new_units_added)' $(FB)/$$t.log || true; \
 	  $(FB)/accept_rate; \
 	done
-$(FB)/fuzz_%: fuzz/fuzz_%.c $(FUZZ_LIB) $(GEN_C) $(CONFIG_H)
+$(FB)/fuzz_%: fuzz/fuzz_%.c $(FUZZ_LIB) $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(FUZZ_CC) $(FUZZ_CFLAGS) -o $@ $< $(FUZZ_LIB) -lm
-$(FB)/accept_rate: fuzz/accept_rate.c $(FUZZ_LIB) $(GEN_C) $(CONFIG_H)
+$(FB)/accept_rate: fuzz/accept_rate.c $(FUZZ_LIB) $(GEN_C) $(GEN_H)
 	@mkdir -p $(@D)
 	$(FUZZ_CC) $(WARN) -O2 $(INC) -Itests -o $@ $< $(FUZZ_LIB) -lm
 

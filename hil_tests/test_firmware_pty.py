@@ -23,10 +23,14 @@ import can
 import cantools
 import pytest
 from e2e.p11 import E2E_P11_DATAID_BOTH, e2e_p11_check, e2e_p11_protect
+from raess import secoc
+from raess.config import load_config
+from raess.paths import repo_root
 
 ROOT = Path(__file__).resolve().parents[1]
 FW = ROOT / "firmware" / "build" / "native" / "raess-fw"
 DB = cantools.database.load_file(str(ROOT / "protocol" / "raess.dbc"))
+KEY = secoc.read_key(repo_root() / load_config()["security"]["key_file"]).key
 
 
 def _wait_line(proc: subprocess.Popen[bytes], timeout: float) -> str:
@@ -82,6 +86,7 @@ class Host:
     def __init__(self, bus: can.BusABC) -> None:
         self.bus = bus
         self.counters: dict[int, int] = {}
+        self.sent: dict[str, bytes] = {}  # the last payload sent per message (what a MAC covers)
 
     def send(self, name: str, signals: dict[str, int], *, corrupt: bool = False) -> int:
         msg = DB.get_message_by_name(name)
@@ -95,6 +100,7 @@ class Host:
         if corrupt:
             data[0] ^= 0x01
         self.bus.send(can.Message(arbitration_id=msg.frame_id, is_extended_id=False, data=data))
+        self.sent[name] = bytes(data)
         return counter
 
     def frames(self, name: str, timeout: float, count: int = 1, pred=lambda d: True) -> list[dict]:
@@ -138,8 +144,11 @@ def test_heartbeat_and_safety_state(bus: can.BusABC) -> None:
 
 
 def _config(host: Host, param: str, raw: int, param_id: int) -> dict:
+    # the MAC by hand (PyPI siphash24 over the layout of protocol/README.md), fresh above the floor
+    fresh = host.frames("AuthStatus", timeout=2.0)[0]["FreshnessFloor"] + 1
     counter = host.send("ConfigCmd", {"ParamId": param_id, param: raw})
-    host.send("ConfigAuth", {"DataCounter": counter, "FreshnessLow": 0, "Mac": 0})
+    mac = secoc.mac(KEY, 0x80, host.sent["ConfigCmd"], fresh)
+    host.send("ConfigAuth", {"DataCounter": counter, "FreshnessLow": fresh & 0xFFFF, "Mac": mac})
     acks = host.frames("CmdAck", timeout=3.0, pred=lambda d: d["AckedCounter"] == counter)
     assert acks, "no CmdAck"
     ack = acks[0]

@@ -27,6 +27,7 @@ enum { HAL_INPUT = 0, HAL_INPUT_PULLUP = 1, HAL_OUTPUT = 2 };
 
 /* Fault bits the HAL reports, same positions as FwStatus.FaultFlags. */
 #define HAL_FAULT_SIMIO (1u << 2)
+#define HAL_FAULT_NV (1u << 6) /* a non-volatile write failed */
 
 
 /* Milliseconds since reset; wraps after ~49 days (compare by unsigned subtraction). */
@@ -55,9 +56,18 @@ bool hal_serial_write(const uint8_t *buf, uint16_t n);
 bool hal_can_read(hal_frame_t *f);
 bool hal_can_write(const hal_frame_t *f);
 
+/* Non-volatile bytes (AVR: the EEPROM; native: the file given by --nv, else RAM only, with a warning).
+ * write starts programming one byte and returns at once (an EEPROM byte takes ~3.4 ms); call it only
+ * when hal_nv_ready(), which is false while a byte is programming. The application keeps its
+ * authentication freshness bound here (secoc.h), so it survives a reset. */
+#define HAL_NV_SIZE 64u
+uint8_t hal_nv_read(uint16_t addr);
+void hal_nv_write(uint16_t addr, uint8_t value);
+bool hal_nv_ready(void);
+
 /* Timing marker for cycle measurements (simavr: a GPIOR0 write the board runner watches; native: a
  * no-op). The application marks what it is doing; HAL_MARK_IDLE when it goes back to waiting. */
-enum { HAL_MARK_IDLE = 0, HAL_MARK_TICK = 1, HAL_MARK_FILTER = 2, HAL_MARK_IMU_READ = 3 };
+enum { HAL_MARK_IDLE = 0, HAL_MARK_TICK = 1, HAL_MARK_FILTER = 2, HAL_MARK_IMU_READ = 3, HAL_MARK_MAC = 4 };
 void hal_mark(uint8_t m);
 
 /* HAL_FAULT_* bits seen since reset. */

@@ -6,16 +6,23 @@
 #include <string.h>
 
 #include "hal.h"
+#include "hal_rom.h"
 #include "raess.h"
 #include "raess_config.h"
+#include "raess_key.h"
+#include "secoc.h"
 
 /* One authenticated command waiting for its auth frame (ID + 1). The data frame is kept raw (8 bytes)
  * rather than unpacked: the unpacked ConfigCmd struct alone is 50 bytes of the AVR's RAM. */
 typedef struct {
     uint8_t active;
-    uint8_t counter; /* E2E counter of the data frame: the auth frame names it */
-    uint16_t id;     /* data frame ID */
+    uint8_t verifying; /* its auth frame came: the MAC is being computed (secoc_job_t) */
+    uint8_t counter;   /* E2E counter of the data frame: the auth frame names it */
+    uint8_t newer;     /* the freshness lies above the floor */
+    uint16_t id;       /* data frame ID */
     uint32_t rx_ms;
+    uint32_t fresh;    /* the full freshness value the auth frame stands for */
+    uint32_t mac;      /* the MAC it carries */
     uint8_t data[8];
 } pending_cmd_t;
 
@@ -27,10 +34,29 @@ enum {
     PHASE_IMU_ACCEL = 4,
     PHASE_IMU_GYRO = 6,
     PHASE_PEDALS = 8,
-    PHASE_STATUS = 9
+    PHASE_STATUS = 9,
+    PHASE_AUTH = 19 /* of AuthStatus's 100 ms: not on a 10 ms frame's tick */
 };
 
 enum { AXES = 6 };
+
+/* Background writer of the freshness bound (secoc.h) into two alternating NV slots: one byte per
+ * tick once the EEPROM is ready, so programming (~3.4 ms a byte) never stalls the 1 ms tick. */
+typedef struct {
+    uint8_t busy;
+    uint8_t pos;  /* the next byte to write; SECOC_NV_SLOT_LEN: all written, waiting for the last */
+    uint8_t slot; /* the slot written next: the one not holding the newest value */
+    uint8_t buf[SECOC_NV_SLOT_LEN];
+    uint32_t value;
+} nv_writer_t;
+
+static const uint8_t g_key[SECOC_KEY_LEN] = RAESS_KEY_BYTES;
+static secoc_t g_sec;
+static secoc_job_t g_mac_job;
+static nv_writer_t g_nvw;
+static uint16_t g_auth_rejects; /* commands refused: unauthenticated, wrong key, replayed, timed out */
+static uint8_t g_auth_changed;
+static uint32_t g_next_auth_ms;
 
 static link_t g_link;
 static cfg_t g_cfg;
@@ -117,28 +143,20 @@ static void config_changed(uint8_t id)
 }
 
 /* Tissue profile: its thresholds become the active FORCE_EPS_LOW / FORCE_EPS_HIGH (which ConfigCmd
- * may then override until the next ProfileCmd). Index tables in code: on the AVR a const table is
- * copied to RAM. */
-static int32_t profile_eps(uint8_t idx, uint8_t high)
-{
-    switch (idx) {
-#define APP_X_TISSUE(i, lo, hi)                                                                \
-    case i:                                                                                    \
-        return high ? (hi) : (lo);
-        RAESS_CFG_TISSUES(APP_X_TISSUE)
+ * may then override until the next ProfileCmd). The table is in program memory (hal_rom.h). */
+static const int32_t PROFILE_EPS[RAESS_CFG_TISSUE_COUNT][2] HAL_ROM = {
+#define APP_X_TISSUE(i, lo, hi) {(lo), (hi)},
+    RAESS_CFG_TISSUES(APP_X_TISSUE)
 #undef APP_X_TISSUE
-    default:
-        return 0;
-    }
-}
+};
 
 static uint8_t select_profile(uint8_t idx)
 {
     if (idx >= RAESS_CFG_TISSUE_COUNT) {
         return RAESS_CMD_ACK_RESULT_UNKNOWN_PROFILE_CHOICE;
     }
-    const int32_t lo = profile_eps(idx, 0);
-    const int32_t hi = profile_eps(idx, 1);
+    const int32_t lo = hal_rom_i32(&PROFILE_EPS[idx][0]);
+    const int32_t hi = hal_rom_i32(&PROFILE_EPS[idx][1]);
     if (cfg_check(RAESS_CFG_FORCE_EPS_LOW_ID, lo) != CFG_OK ||
         cfg_check(RAESS_CFG_FORCE_EPS_HIGH_ID, hi) != CFG_OK || lo >= hi) {
         return RAESS_CMD_ACK_RESULT_OUT_OF_RANGE_CHOICE;
@@ -237,6 +255,72 @@ static void send_fw_status(uint32_t now)
     (void)link_send(&g_link, RAESS_FW_STATUS_FRAME_ID, data);
 }
 
+static void send_auth_status(void)
+{
+    struct raess_auth_status_t s;
+    uint8_t data[8];
+    s.e2_e_crc = 0;
+    s.e2_e_counter = 0;
+    s.key_kind = RAESS_KEY_KIND;
+    s.freshness_floor = g_sec.floor;
+    s.auth_rejects = g_auth_rejects;
+    (void)raess_auth_status_pack(data, &s, sizeof(data));
+    (void)link_send(&g_link, RAESS_AUTH_STATUS_FRAME_ID, data);
+}
+
+/* ---- freshness bound in NV ------------------------------------------------------------------ */
+
+static void nv_step(void)
+{
+    if (!g_nvw.busy) {
+        const uint32_t want = secoc_reserve_wanted(&g_sec);
+        if (want) {
+            secoc_nv_encode(want, g_nvw.buf);
+            g_nvw.value = want;
+            g_nvw.pos = 0;
+            g_nvw.busy = 1;
+        }
+        return;
+    }
+    if (!hal_nv_ready()) {
+        return;
+    }
+    if (g_nvw.pos < SECOC_NV_SLOT_LEN) {
+        hal_nv_write((uint16_t)(g_nvw.slot * SECOC_NV_SLOT_LEN + g_nvw.pos), g_nvw.buf[g_nvw.pos]);
+        g_nvw.pos++;
+        return;
+    }
+    /* the last byte is programmed: only now may freshness values up to it be accepted */
+    secoc_persisted(&g_sec, g_nvw.value);
+    g_nvw.slot ^= 1u;
+    g_nvw.busy = 0;
+}
+
+/* The newest valid slot (a torn write leaves the other one intact); a blank device starts at 0. */
+static void nv_load(void)
+{
+    uint32_t best = 0;
+    uint8_t best_slot = 1;
+    for (uint8_t slot = 0; slot < 2; slot++) {
+        uint8_t b[SECOC_NV_SLOT_LEN];
+        uint32_t v;
+        for (uint8_t i = 0; i < SECOC_NV_SLOT_LEN; i++) {
+            b[i] = hal_nv_read((uint16_t)(slot * SECOC_NV_SLOT_LEN + i));
+        }
+        if (secoc_nv_decode(b, &v) && v >= best) {
+            best = v;
+            best_slot = slot;
+        }
+    }
+    secoc_init(&g_sec, best);
+    memset(&g_nvw, 0, sizeof(g_nvw));
+    g_nvw.slot = best_slot ^ 1u;
+    /* reserve a window before the first command: the permit is low during boot anyway */
+    do {
+        nv_step();
+    } while (g_nvw.busy);
+}
+
 static void send_force(void)
 {
     struct raess_force_t s;
@@ -300,18 +384,14 @@ static void send_imu(uint8_t gyro)
 
 static uint8_t finish_config(const pending_cmd_t *pc, uint8_t *param_id, uint16_t *detail)
 {
-    struct raess_config_cmd_t cmd;
-    memset(&cmd, 0, sizeof(cmd));
-    (void)raess_config_cmd_unpack(&cmd, pc->data, 8);
-    *param_id = cmd.param_id;
     *detail = 0;
     const int32_t old_lo = PARAM(FORCE_EPS_LOW);
     const int32_t old_hi = PARAM(FORCE_EPS_HIGH);
-    cfg_result_t r = cfg_apply_cmd(&g_cfg, &cmd);
+    cfg_result_t r = cfg_apply_payload(&g_cfg, pc->data, param_id);
     if (r == CFG_UNKNOWN_PARAM) {
         /* CmdAck.ParamId only names known parameters; the unknown raw id goes into Detail */
+        *detail = *param_id;
         *param_id = 0;
-        *detail = cmd.param_id;
         return (uint8_t)r;
     }
     if (r == CFG_OK && PARAM(FORCE_EPS_LOW) >= PARAM(FORCE_EPS_HIGH)) {
@@ -321,7 +401,7 @@ static uint8_t finish_config(const pending_cmd_t *pc, uint8_t *param_id, uint16_
         r = CFG_OUT_OF_RANGE;
     }
     if (r == CFG_OK) {
-        config_changed(cmd.param_id);
+        config_changed(*param_id);
     }
     return (uint8_t)r;
 }
@@ -377,13 +457,29 @@ static uint8_t pending_param(void)
     return g_pending.id == RAESS_CONFIG_CMD_FRAME_ID ? g_pending.data[2] : 0u; /* ParamId: byte 2 */
 }
 
+/* Nack the pending command, count it, and drop it. */
+static void auth_reject(uint8_t result)
+{
+    if (result != RAESS_CMD_ACK_RESULT_BUSY_CHOICE) {
+        g_auth_rejects++;
+        g_faults |= APP_FAULT_AUTH;
+    }
+    send_ack(g_pending.id, g_pending.counter, pending_param(), result, g_auth_rejects);
+    g_pending.active = 0;
+    g_pending.verifying = 0;
+    g_auth_changed = 1;
+}
+
 static void on_command(const hal_frame_t *f, uint32_t now)
 {
+    if (g_pending.verifying) {
+        /* one command at a time: the one being verified keeps its place, the newcomer waits */
+        send_ack((uint16_t)f->id, f->data[1] & 0x0Fu, 0, RAESS_CMD_ACK_RESULT_BUSY_CHOICE, 0);
+        return;
+    }
     if (g_pending.active) {
         /* a new command replaces one whose auth never came: nack the old one */
-        send_ack(g_pending.id, g_pending.counter, pending_param(),
-                 RAESS_CMD_ACK_RESULT_AUTH_TIMEOUT_CHOICE, 0);
-        g_faults |= APP_FAULT_AUTH;
+        auth_reject(RAESS_CMD_ACK_RESULT_AUTH_TIMEOUT_CHOICE);
     }
     memcpy(g_pending.data, f->data, 8);
     g_pending.id = (uint16_t)f->id;
@@ -392,27 +488,62 @@ static void on_command(const hal_frame_t *f, uint32_t now)
     g_pending.active = 1;
 }
 
-static void on_auth(const hal_frame_t *f, uint32_t now)
+static void on_auth(const hal_frame_t *f)
 {
     /* every *Auth frame has the ConfigAuth layout (protocol/README.md, "layout fixed") */
     struct raess_config_auth_t auth;
     (void)raess_config_auth_unpack(&auth, f->data, f->len);
-    if (!g_pending.active || f->id != (uint32_t)g_pending.id + 1u) {
-        g_faults |= APP_FAULT_AUTH; /* an authenticator for nothing */
+    if (!g_pending.active || g_pending.verifying || f->id != (uint32_t)g_pending.id + 1u) {
+        g_auth_rejects++; /* an authenticator for nothing */
+        g_faults |= APP_FAULT_AUTH;
+        g_auth_changed = 1;
         return;
     }
     if (auth.data_counter != g_pending.counter) {
-        send_ack(g_pending.id, g_pending.counter, pending_param(),
-                 RAESS_CMD_ACK_RESULT_AUTH_FAILED_CHOICE, 0);
-        g_faults |= APP_FAULT_AUTH;
-        g_pending.active = 0;
+        auth_reject(RAESS_CMD_ACK_RESULT_AUTH_FAILED_CHOICE);
         return;
     }
-    /* PLACEHOLDER: auth.mac and auth.freshness_low are not verified yet. The frame layout is fixed
-     * (DBC *Auth); the truncated SipHash/AES-CMAC over (data ID, data payload, full freshness) and the
-     * freshness/replay check come in the security issue. Until then only the pairing (DataCounter
-     * within APP_AUTH_TIMEOUT_MS) is enforced. */
-    finish_command(now);
+    /* the MAC is computed over the next ticks (mac_tick), a few SipRounds each */
+    g_pending.fresh = secoc_freshness(&g_sec, auth.freshness_low, &g_pending.newer);
+    g_pending.mac = auth.mac;
+    g_pending.verifying = 2;
+    secoc_job_start(&g_mac_job, g_key, g_pending.id, g_pending.data, g_pending.fresh);
+}
+
+/* Half a SipRound of the pending command's MAC in each tick that filters at most one IMU axis (see
+ * imu_filter: phases 1 and 3 carry two) and did not receive the auth frame; the verdict once all are
+ * done. */
+static void mac_tick(uint32_t now)
+{
+    if (g_pending.verifying == 2u) {
+        g_pending.verifying = 1; /* this tick parsed the frames: start in the next */
+        return;
+    }
+    if (!g_pending.verifying || ((g_imu_phase == 1u || g_imu_phase == 3u) && !due(now, g_next_imu_ms))) {
+        return;
+    }
+    hal_mark(HAL_MARK_MAC);
+    const uint8_t done = secoc_job_run(&g_mac_job, 1);
+    hal_mark(HAL_MARK_TICK);
+    if (!done) {
+        return;
+    }
+    g_pending.verifying = 0;
+    switch (secoc_decide(&g_sec, g_pending.fresh, g_pending.newer, secoc_job_mac(&g_mac_job) == g_pending.mac)) {
+    case SECOC_OK:
+        g_auth_changed = 1;
+        finish_command(now);
+        return;
+    case SECOC_REPLAYED:
+        auth_reject(RAESS_CMD_ACK_RESULT_REPLAYED_CHOICE);
+        return;
+    case SECOC_AHEAD:
+        auth_reject(RAESS_CMD_ACK_RESULT_BUSY_CHOICE); /* authentic: retry once the bound is stored */
+        return;
+    default:
+        auth_reject(RAESS_CMD_ACK_RESULT_AUTH_FAILED_CHOICE);
+        return;
+    }
 }
 
 static void on_frame(const hal_frame_t *f)
@@ -440,7 +571,7 @@ static void on_frame(const hal_frame_t *f)
     case RAESS_PROFILE_AUTH_FRAME_ID:
     case RAESS_MODE_AUTH_FRAME_ID:
     case RAESS_CONFIG_AUTH_FRAME_ID:
-        on_auth(f, now);
+        on_auth(f);
         break;
     default:
         break;
@@ -575,6 +706,9 @@ void setup(void)
     cfg_init(&g_cfg);
     g_faults = cfg_defaults_valid() ? 0u : APP_FAULT_CONFIG;
     memset(&g_pending, 0, sizeof(g_pending));
+    g_auth_rejects = 0;
+    g_auth_changed = 0;
+    nv_load();
     link_init(&g_link, RAESS_CFG_E2E_MAX_DELTA_COUNTER, &sm_cfg, on_frame);
     const uint32_t now = hal_millis();
 
@@ -601,6 +735,7 @@ void setup(void)
     g_next_gyro_ms = now + PHASE_IMU_GYRO;
     g_next_pedals_ms = now + PHASE_PEDALS;
     g_next_status_ms = now + PHASE_STATUS;
+    g_next_auth_ms = now + PHASE_AUTH;
     g_next_imu_ms = now;
     memset(g_last_safety, 0xFF, sizeof(g_last_safety)); /* the first tick reports the state */
     g_last_safety_valid = 0;
@@ -617,12 +752,11 @@ void loop(void)
 
     /* 2. what the host sent: heartbeats, stop requests, commands */
     link_poll(&g_link);
-    if (g_pending.active && (uint32_t)(now - g_pending.rx_ms) > APP_AUTH_TIMEOUT_MS) {
-        send_ack(g_pending.id, g_pending.counter, pending_param(),
-                 RAESS_CMD_ACK_RESULT_AUTH_TIMEOUT_CHOICE, 0);
-        g_faults |= APP_FAULT_AUTH;
-        g_pending.active = 0;
+    if (g_pending.active && !g_pending.verifying && (uint32_t)(now - g_pending.rx_ms) > APP_AUTH_TIMEOUT_MS) {
+        auth_reject(RAESS_CMD_ACK_RESULT_AUTH_TIMEOUT_CHOICE);
     }
+    mac_tick(now);
+    nv_step();
 
     /* 3. host watchdog, then the permit as it now stands, and the state on change in this tick */
     safety_tick(&g_safety, now);
@@ -661,7 +795,24 @@ void loop(void)
         send_fw_status(now);
         next_deadline(&g_next_status_ms, now, RAESS_CYCLE_MS_FW_STATUS);
     }
+    if (g_auth_changed == 1u) {
+        g_auth_changed = 2u; /* the tick of a verdict carries its CmdAck: AuthStatus follows in the next */
+    } else if (g_auth_changed || due(now, g_next_auth_ms)) {
+        send_auth_status();
+        g_auth_changed = 0;
+        next_deadline(&g_next_auth_ms, now, RAESS_CYCLE_MS_AUTH_STATUS);
+    }
     hal_mark(HAL_MARK_IDLE);
+}
+
+const secoc_t *app_secoc(void)
+{
+    return &g_sec;
+}
+
+uint16_t app_auth_rejects(void)
+{
+    return g_auth_rejects;
 }
 
 const link_t *app_link(void)

@@ -18,9 +18,15 @@
 #include "kalman.h"
 #include "link.h"
 #include "safety.h"
+#include "secoc.h"
 
-/* An authenticated command acts only if its auth frame arrives within this time. */
-#define APP_AUTH_TIMEOUT_MS 50u
+/* An authenticated command acts only if its auth frame arrives within this time (the host sends the
+ * pair back to back; the bound only limits how long a data frame may wait). */
+#define APP_AUTH_TIMEOUT_MS 100u
+
+/* A command's MAC (16 half SipRounds, ~2.5 ticks of the AVR in all) is computed half a round per tick,
+ * in the three ticks of five that filter at most one IMU axis: the force guard must run in every tick
+ * (measured in `make bench`, avr). A command is verified within about 30 ms. */
 
 /* FwStatus.FaultFlags bits (DBC comment). */
 #define APP_FAULT_IMU (1u << 0)
@@ -59,5 +65,7 @@ const kalman_params_t *app_kalman_params(void);
 uint8_t app_profile(void);
 uint8_t app_mode(void);
 uint8_t app_fault_flags(void);
+const secoc_t *app_secoc(void);
+uint16_t app_auth_rejects(void);
 
 #endif /* RAESS_APP_H */

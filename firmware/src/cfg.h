@@ -34,9 +34,10 @@ cfg_result_t cfg_set(cfg_t *c, uint8_t param_id, int32_t value);
 /* Current value; 0 for an unknown id. */
 int32_t cfg_get(const cfg_t *c, uint8_t param_id);
 
-/* Apply an unpacked ConfigCmd: the multiplexed signal selected by ParamId, checked against the
- * DBC signal range (cantools *_is_in_range) and the configuration's range. */
-cfg_result_t cfg_apply_cmd(cfg_t *c, const struct raess_config_cmd_t *cmd);
+/* Apply a ConfigCmd payload (8 bytes, E2E already checked): the value of the ParamId in byte 2, from
+ * the multiplexed field at bytes 3..6, checked against the configuration's range (which lies within
+ * the DBC signal's). *param_id = the raw ParamId. */
+cfg_result_t cfg_apply_payload(cfg_t *c, const uint8_t payload[8], uint8_t *param_id);
 
 /* 1 if every compiled-in default lies in its range (a bad generated header is a config fault). */
 uint8_t cfg_defaults_valid(void);

@@ -48,6 +48,7 @@ static int tx_index(uint16_t id)
     case RAESS_IMU_ACCEL_FRAME_ID: return 4;
     case RAESS_IMU_GYRO_FRAME_ID: return 5;
     case RAESS_FW_STATUS_FRAME_ID: return 6;
+    case RAESS_AUTH_STATUS_FRAME_ID: return 7;
     default: return -1;
     }
 }
@@ -144,10 +145,10 @@ void link_poll(link_t *l)
 uint8_t link_send(link_t *l, uint16_t id, uint8_t data[8])
 {
     const int idx = tx_index(id);
-    uint8_t counter = 0;
-    if (idx >= 0) {
-        counter = e2e_tx_protect(&l->tx[idx], data, 8u, id);
+    if (idx < 0) {
+        return 0xFFu; /* not a message this node sends: never put an unprotected frame on the link */
     }
+    const uint8_t counter = e2e_tx_protect(&l->tx[idx], data, 8u, id);
     hal_frame_t f;
     f.id = id;
     f.len = 8;

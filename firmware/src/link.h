@@ -11,7 +11,7 @@
 #include "slcan.h"
 
 #define LINK_RX_COUNT 10u /* messages the host sends (DBC sender HOST) */
-#define LINK_TX_COUNT 7u  /* messages the firmware sends */
+#define LINK_TX_COUNT 8u  /* messages the firmware sends */
 
 typedef struct {
     e2e_checker_t chk;

@@ -17,6 +17,11 @@ static uint8_t g_imu_data[14];
 static uint8_t g_imu_regs[128];
 static int g_imu_absent;
 static unsigned g_marks[8];
+static uint8_t g_nv[HAL_NV_SIZE];
+static int g_nv_init;
+static unsigned g_nv_busy;   /* hal_nv_ready() false for this many more calls after each write */
+static unsigned g_nv_busy_left;
+static unsigned g_nv_writes;
 
 void fake_reset(void)
 {
@@ -35,6 +40,55 @@ void fake_reset(void)
     memset(g_imu_regs, 0, sizeof(g_imu_regs));
     memset(g_marks, 0, sizeof(g_marks));
     g_imu_absent = 0;
+    if (!g_nv_init) {
+        fake_nv_erase(); /* the EEPROM keeps its contents across fake_reset, as across a real reset */
+    }
+    g_nv_busy = g_nv_busy_left = 0;
+}
+
+void fake_nv_erase(void)
+{
+    memset(g_nv, 0xFF, sizeof(g_nv));
+    g_nv_init = 1;
+    g_nv_writes = 0;
+}
+
+uint8_t *fake_nv(void)
+{
+    return g_nv;
+}
+
+void fake_nv_set_busy(unsigned calls)
+{
+    g_nv_busy = calls;
+}
+
+unsigned fake_nv_writes(void)
+{
+    return g_nv_writes;
+}
+
+uint8_t hal_nv_read(uint16_t addr)
+{
+    return addr < HAL_NV_SIZE ? g_nv[addr] : 0xFFu;
+}
+
+void hal_nv_write(uint16_t addr, uint8_t value)
+{
+    if (addr < HAL_NV_SIZE) {
+        g_nv[addr] = value;
+    }
+    g_nv_writes++;
+    g_nv_busy_left = g_nv_busy;
+}
+
+bool hal_nv_ready(void)
+{
+    if (g_nv_busy_left) {
+        g_nv_busy_left--;
+        return false;
+    }
+    return true;
 }
 
 void fake_set_adc(uint8_t ch, uint16_t counts)

@@ -28,6 +28,12 @@ void fake_set_imu(const uint8_t regs[14]);
 void fake_imu_absent(int absent);
 /* What was last written to IMU register reg. */
 uint8_t fake_imu_reg(uint8_t reg);
+/* The EEPROM stand-in: kept across fake_reset (a reset keeps the EEPROM); erase = blank (0xFF). */
+void fake_nv_erase(void);
+uint8_t *fake_nv(void);
+/* After each write, hal_nv_ready() reads false for this many calls (programming time). */
+void fake_nv_set_busy(unsigned calls);
+unsigned fake_nv_writes(void);
 /* Number of hal_mark(m) calls since reset. */
 unsigned fake_marks(uint8_t m);
 

@@ -5,16 +5,21 @@
 #include "e2e.h"
 #include "hal_fake.h"
 #include "raess.h"
+#include "raess_key.h"
+#include "secoc.h"
 #include "slcan.h"
 #include "test.h"
 
 static uint8_t g_counter[0x800];
+static const uint8_t KEY[SECOC_KEY_LEN] = RAESS_KEY_BYTES;
+static uint32_t g_fresh; /* the host's freshness counter */
 
 static void start(void)
 {
     fake_reset();
     memset(g_counter, 0, sizeof(g_counter));
     setup();
+    g_fresh = app_secoc()->floor;
     loop();
 }
 
@@ -32,6 +37,36 @@ static uint8_t host_send(uint16_t id, uint8_t data[8], int corrupt)
     char line[SLCAN_MAX_OUT];
     fake_rx(line, slcan_format(&f, line));
     return c;
+}
+
+/* The auth frame (ID + 1) for a data frame already sent with counter, freshness and key. */
+static void send_auth_frame(uint16_t id, const uint8_t payload[8], uint8_t counter, uint32_t fresh,
+                            const uint8_t *key)
+{
+    struct raess_config_auth_t a;
+    uint8_t d[8];
+    memset(&a, 0, sizeof(a));
+    a.data_counter = counter;
+    a.freshness_low = (uint16_t)fresh;
+    a.mac = secoc_mac(key, id, payload, fresh);
+    (void)raess_config_auth_pack(d, &a, 8);
+    (void)host_send((uint16_t)(id + 1u), d, 0);
+}
+
+/* A command as the host sends it: the data frame, then its authentic auth frame. */
+static uint8_t send_authed(uint16_t id, uint8_t d[8])
+{
+    const uint8_t c = host_send(id, d, 0);
+    send_auth_frame(id, d, c, ++g_fresh, KEY);
+    return c;
+}
+
+/* Enough ticks for a command's MAC (half a SipRound in 3 ticks of 5) and its verdict. */
+static void settle(void)
+{
+    for (unsigned k = 0; k < 40u; k++) { /* 16 half SipRounds in the ticks that allow them */
+        loop();
+    }
 }
 
 /* Last frame with this id in the captured output. */
@@ -72,16 +107,7 @@ static uint8_t send_config(uint8_t param_id, int32_t value, int with_auth)
     cmd.imu_gate_sigma = value;
     cmd.imu_gate_release = value;
     (void)raess_config_cmd_pack(d, &cmd, 8);
-    const uint8_t c = host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
-    if (with_auth) {
-        struct raess_config_auth_t a;
-        memset(&a, 0, sizeof(a));
-        a.data_counter = c;
-        a.mac = 0xDEADBEEFu;
-        (void)raess_config_auth_pack(d, &a, 8);
-        (void)host_send(RAESS_CONFIG_AUTH_FRAME_ID, d, 0);
-    }
-    return c;
+    return with_auth ? send_authed(RAESS_CONFIG_CMD_FRAME_ID, d) : host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
 }
 
 static int get_ack(struct raess_cmd_ack_t *ack)
@@ -141,7 +167,7 @@ static void config_ok_applies(void)
 {
     start();
     const uint8_t c = send_config(RAESS_CFG_PEDAL_DEBOUNCE_MS_ID, 25, 1);
-    loop();
+    settle();
     struct raess_cmd_ack_t ack;
     CHECK(get_ack(&ack));
     CHECK(ack.result == RAESS_CMD_ACK_RESULT_OK_CHOICE && ack.acked_counter == c);
@@ -154,7 +180,7 @@ static void config_out_of_range_not_applied(void)
 {
     start();
     send_config(RAESS_CFG_PEDAL_DEBOUNCE_MS_ID, RAESS_CFG_PEDAL_DEBOUNCE_MS_MAX + 1, 1);
-    loop();
+    settle();
     struct raess_cmd_ack_t ack;
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OUT_OF_RANGE_CHOICE);
     CHECK(cfg_get(app_cfg(), RAESS_CFG_PEDAL_DEBOUNCE_MS_ID) == RAESS_CFG_PEDAL_DEBOUNCE_MS);
@@ -164,7 +190,7 @@ static void config_unknown_param(void)
 {
     start();
     send_config(42, 1, 1);
-    loop();
+    settle();
     struct raess_cmd_ack_t ack;
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_UNKNOWN_PARAM_CHOICE);
     CHECK(ack.param_id == 0 && ack.detail == 42);
@@ -175,7 +201,7 @@ static void config_auth_timeout(void)
     start();
     fake_set_millis(10);
     const uint8_t c = send_config(RAESS_CFG_HOST_TIMEOUT_MS_ID, 200, 0);
-    loop();
+    settle();
     struct raess_cmd_ack_t ack;
     fake_tx_clear();
     fake_set_millis(10 + APP_AUTH_TIMEOUT_MS);
@@ -204,7 +230,7 @@ static void config_wrong_data_counter(void)
     a.data_counter = (uint8_t)((c + 1u) % 15u);
     (void)raess_config_auth_pack(d, &a, 8);
     (void)host_send(RAESS_CONFIG_AUTH_FRAME_ID, d, 0);
-    loop();
+    settle();
     struct raess_cmd_ack_t ack;
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_AUTH_FAILED_CHOICE);
     CHECK(cfg_get(app_cfg(), RAESS_CFG_HOST_TIMEOUT_MS_ID) == RAESS_CFG_HOST_TIMEOUT_MS);
@@ -275,18 +301,15 @@ static void tick(void)
 static uint8_t send_clear(uint8_t reason)
 {
     struct raess_stop_clear_req_t c;
-    struct raess_stop_clear_auth_t a;
     uint8_t d[8];
     memset(&c, 0, sizeof(c));
     c.clear_reason = reason;
     (void)raess_stop_clear_req_pack(d, &c, 8);
-    const uint8_t counter = host_send(RAESS_STOP_CLEAR_REQ_FRAME_ID, d, 0);
-    memset(&a, 0, sizeof(a));
-    a.data_counter = counter;
-    (void)raess_stop_clear_auth_pack(d, &a, 8);
-    (void)host_send(RAESS_STOP_CLEAR_AUTH_FRAME_ID, d, 0);
+    (void)send_authed(RAESS_STOP_CLEAR_REQ_FRAME_ID, d);
     fake_tx_clear();
-    tick();
+    for (int k = 0; k < 40; k++) { /* the MAC takes up to ~30 ticks */
+        tick();
+    }
     struct raess_cmd_ack_t ack;
     return get_ack(&ack) && ack.acked_id == RAESS_STOP_CLEAR_REQ_FRAME_ID ? ack.result : 0xFF;
 }
@@ -352,17 +375,17 @@ static void config_takes_effect_on_the_cores(void)
 {
     start();
     send_config(RAESS_CFG_IMU_GATE_SIGMA_ID, 250, 1);
-    loop();
+    settle();
     CHECK(app_kalman_params()->gate2 == 250u * 250u);
     send_config(RAESS_CFG_FORCE_EPS_HIGH_ID, 100000, 1); /* 10 N */
-    loop();
+    settle();
     CHECK(app_force()->enter_stop == force_threshold_counts2(100000, RAESS_CFG_FORCE_ADC_FULL_SCALE_RAW));
     send_config(RAESS_CFG_FORCE_EPS_LOW_ID, 200000, 1); /* above eps_H: refused */
-    loop();
+    settle();
     struct raess_cmd_ack_t ack;
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OUT_OF_RANGE_CHOICE);
     send_config(RAESS_CFG_HOST_TIMEOUT_MS_ID, 300, 1);
-    loop();
+    settle();
     CHECK(app_safety()->host.timeout_ms == 300);
 }
 
@@ -370,46 +393,31 @@ static void profile_and_mode_commands(void)
 {
     start();
     struct raess_profile_cmd_t p;
-    struct raess_profile_auth_t a;
     uint8_t d[8];
     memset(&p, 0, sizeof(p));
     p.profile_id = 1; /* ethmoidal sinus */
     (void)raess_profile_cmd_pack(d, &p, 8);
-    uint8_t c = host_send(RAESS_PROFILE_CMD_FRAME_ID, d, 0);
-    memset(&a, 0, sizeof(a));
-    a.data_counter = c;
-    (void)raess_profile_auth_pack(d, &a, 8);
-    (void)host_send(RAESS_PROFILE_AUTH_FRAME_ID, d, 0);
-    loop();
+    (void)send_authed(RAESS_PROFILE_CMD_FRAME_ID, d);
+    settle();
     struct raess_cmd_ack_t ack;
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OK_CHOICE && app_profile() == 1);
     CHECK(cfg_get(app_cfg(), RAESS_CFG_FORCE_EPS_HIGH_ID) == 260000);
     p.profile_id = RAESS_CFG_TISSUE_COUNT;
     (void)raess_profile_cmd_pack(d, &p, 8);
-    c = host_send(RAESS_PROFILE_CMD_FRAME_ID, d, 0);
-    a.data_counter = c;
-    (void)raess_profile_auth_pack(d, &a, 8);
-    (void)host_send(RAESS_PROFILE_AUTH_FRAME_ID, d, 0);
-    loop();
+    (void)send_authed(RAESS_PROFILE_CMD_FRAME_ID, d);
+    settle();
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_UNKNOWN_PROFILE_CHOICE && app_profile() == 1);
     struct raess_mode_cmd_t m;
-    struct raess_mode_auth_t ma;
     memset(&m, 0, sizeof(m));
     m.mode = 2;
     (void)raess_mode_cmd_pack(d, &m, 8);
-    c = host_send(RAESS_MODE_CMD_FRAME_ID, d, 0);
-    memset(&ma, 0, sizeof(ma));
-    ma.data_counter = c;
-    (void)raess_mode_auth_pack(d, &ma, 8);
-    (void)host_send(RAESS_MODE_AUTH_FRAME_ID, d, 0);
-    loop();
+    (void)send_authed(RAESS_MODE_CMD_FRAME_ID, d);
+    settle();
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OK_CHOICE && app_mode() == 2);
+    memset(d, 0, sizeof(d));
     d[2] = 9; /* Mode 9: outside 0..3 */
-    c = host_send(RAESS_MODE_CMD_FRAME_ID, d, 0);
-    ma.data_counter = c;
-    (void)raess_mode_auth_pack(d, &ma, 8);
-    (void)host_send(RAESS_MODE_AUTH_FRAME_ID, d, 0);
-    loop();
+    (void)send_authed(RAESS_MODE_CMD_FRAME_ID, d);
+    settle();
     CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_BAD_MODE_CHOICE && app_mode() == 2);
 }
 
@@ -451,6 +459,198 @@ static void pedal_press_is_reported(void)
     CHECK(pd.left_pressed == 1 && pd.left_press_count == 1);
 }
 
+/* ---- authenticated commands (secoc.h) ------------------------------------------------------ */
+
+static struct raess_cmd_ack_t config_ack(void)
+{
+    struct raess_cmd_ack_t ack;
+    memset(&ack, 0xFF, sizeof(ack));
+    (void)get_ack(&ack);
+    return ack;
+}
+
+static void pack_timeout(uint8_t d[8], int32_t ms)
+{
+    struct raess_config_cmd_t cmd;
+    memset(&cmd, 0, sizeof(cmd));
+    cmd.param_id = RAESS_CFG_HOST_TIMEOUT_MS_ID;
+    cmd.host_timeout_ms = ms;
+    (void)raess_config_cmd_pack(d, &cmd, 8);
+}
+
+/* Frames exactly as given (no new E2E stamp): what a recorder would replay. */
+static void send_raw(uint16_t id, const uint8_t d[8])
+{
+    hal_frame_t f = {id, 8, 0, {0}};
+    memcpy(f.data, d, 8);
+    char line[SLCAN_MAX_OUT];
+    fake_rx(line, slcan_format(&f, line));
+}
+
+/* A genuine HOST_TIMEOUT_MS = 300 command whose data and auth frames are kept, byte for byte, in d and
+ * auth (what a recorder on the bus would have); returns the data frame's counter. */
+static uint8_t send_recorded(uint8_t d[8], uint8_t auth[8])
+{
+    pack_timeout(d, 300);
+    const uint8_t c = host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
+    struct raess_config_auth_t a;
+    memset(&a, 0, sizeof(a));
+    a.data_counter = c;
+    a.freshness_low = (uint16_t)++g_fresh;
+    a.mac = secoc_mac(KEY, RAESS_CONFIG_CMD_FRAME_ID, d, g_fresh);
+    (void)raess_config_auth_pack(auth, &a, 8);
+    (void)host_send(RAESS_CONFIG_AUTH_FRAME_ID, auth, 0);
+    return c;
+}
+
+static void auth_status(struct raess_auth_status_t *st)
+{
+    hal_frame_t f;
+    memset(st, 0, sizeof(*st));
+    CHECK(last_sent(RAESS_AUTH_STATUS_FRAME_ID, &f) && raess_auth_status_unpack(st, f.data, 8) == 0);
+}
+
+static void wrong_key_and_missing_mac_are_refused_and_counted(void)
+{
+    start();
+    uint8_t d[8];
+    uint8_t bad_key[SECOC_KEY_LEN];
+    memcpy(bad_key, KEY, sizeof(bad_key));
+    bad_key[5] ^= 0x01u; /* one bit off */
+    pack_timeout(d, 300);
+    uint8_t c = host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
+    send_auth_frame(RAESS_CONFIG_CMD_FRAME_ID, d, c, ++g_fresh, bad_key);
+    fake_tx_clear();
+    settle();
+    struct raess_cmd_ack_t ack = config_ack();
+    CHECK(ack.result == RAESS_CMD_ACK_RESULT_AUTH_FAILED_CHOICE && ack.detail == 1);
+    CHECK(app_safety()->host.timeout_ms == RAESS_CFG_HOST_TIMEOUT_MS);
+    /* the layout's placeholder (MAC 0) is no longer enough */
+    pack_timeout(d, 300);
+    c = host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
+    struct raess_config_auth_t a;
+    memset(&a, 0, sizeof(a));
+    a.data_counter = c;
+    a.freshness_low = (uint16_t)++g_fresh;
+    uint8_t ad[8];
+    (void)raess_config_auth_pack(ad, &a, 8);
+    (void)host_send(RAESS_CONFIG_AUTH_FRAME_ID, ad, 0);
+    fake_tx_clear();
+    settle();
+    ack = config_ack();
+    CHECK(ack.result == RAESS_CMD_ACK_RESULT_AUTH_FAILED_CHOICE && ack.detail == 2);
+    CHECK(app_auth_rejects() == 2 && (app_fault_flags() & APP_FAULT_AUTH));
+    struct raess_auth_status_t st;
+    auth_status(&st); /* published at once, in the same tick */
+    CHECK(st.auth_rejects == 2 && st.key_kind == RAESS_KEY_KIND);
+    /* the right key still works: the floor did not move on a failure */
+    pack_timeout(d, 300);
+    (void)send_authed(RAESS_CONFIG_CMD_FRAME_ID, d);
+    fake_tx_clear();
+    settle();
+    CHECK(config_ack().result == RAESS_CMD_ACK_RESULT_OK_CHOICE);
+    CHECK(app_safety()->host.timeout_ms == 300);
+}
+
+static void a_replayed_command_is_refused(void)
+{
+    start();
+    uint8_t d[8];
+    uint8_t auth[8];
+    const uint8_t c = send_recorded(d, auth);
+    settle();
+    CHECK(config_ack().result == RAESS_CMD_ACK_RESULT_OK_CHOICE);
+    /* 14 more genuine commands bring both E2E counters round to the recorded frames' */
+    for (int i = 0; i < 14; i++) {
+        pack_timeout(d, 250);
+        (void)send_authed(RAESS_CONFIG_CMD_FRAME_ID, d);
+        settle();
+    }
+    CHECK(app_safety()->host.timeout_ms == 250);
+    pack_timeout(d, 300);
+    e2e_protect(d, 8, RAESS_CONFIG_CMD_FRAME_ID, c); /* the recorded data frame, byte for byte */
+    send_raw(RAESS_CONFIG_CMD_FRAME_ID, d);
+    send_raw(RAESS_CONFIG_AUTH_FRAME_ID, auth);
+    fake_tx_clear();
+    settle();
+    struct raess_cmd_ack_t ack = config_ack();
+    CHECK(ack.result == RAESS_CMD_ACK_RESULT_REPLAYED_CHOICE && ack.acked_counter == c);
+    CHECK(app_safety()->host.timeout_ms == 250 && app_auth_rejects() == 1);
+}
+
+static void freshness_survives_a_reset(void)
+{
+    fake_nv_erase();
+    start();
+    CHECK(app_secoc()->floor == 0 && app_secoc()->reserved == SECOC_WINDOW); /* blank device */
+    uint8_t d[8];
+    uint8_t auth[8];
+    (void)send_recorded(d, auth);
+    settle();
+    CHECK(config_ack().result == RAESS_CMD_ACK_RESULT_OK_CHOICE);
+    const uint32_t accepted = g_fresh;
+    /* reset (the EEPROM stays): the floor restarts at the persisted bound, above every accepted value */
+    start();
+    CHECK(app_secoc()->floor >= accepted && app_secoc()->floor == SECOC_WINDOW);
+    CHECK(app_secoc()->reserved == 2u * SECOC_WINDOW);
+    /* after a reset the E2E receivers start over, so the recorded pair passes E2E: the freshness stops it */
+    send_raw(RAESS_CONFIG_CMD_FRAME_ID, d);
+    send_raw(RAESS_CONFIG_AUTH_FRAME_ID, auth);
+    fake_tx_clear();
+    settle();
+    CHECK(config_ack().result == RAESS_CMD_ACK_RESULT_REPLAYED_CHOICE);
+    CHECK(app_safety()->host.timeout_ms == RAESS_CFG_HOST_TIMEOUT_MS);
+    /* a torn write of the newer slot: the older one is still read, never a lower floor than it */
+    uint8_t *nv = fake_nv();
+    uint32_t v0 = 0;
+    (void)secoc_nv_decode(nv, &v0);
+    const uint8_t newer = v0 == 2u * SECOC_WINDOW ? 0u : 1u;
+    nv[newer * SECOC_NV_SLOT_LEN + 2] ^= 0x40u;
+    start();
+    CHECK(app_secoc()->floor == SECOC_WINDOW);
+}
+
+static void the_reserve_is_persisted_before_it_is_used(void)
+{
+    fake_nv_erase();
+    start();
+    uint8_t d[8];
+    /* a host far ahead (e.g. it has talked to this device before a reflash): authentic, but beyond
+     * the persisted bound; BUSY until the bound is written, then accepted */
+    fake_nv_set_busy(3); /* each EEPROM byte takes 3 ticks */
+    const unsigned writes = fake_nv_writes();
+    g_fresh = 1000;
+    pack_timeout(d, 300);
+    (void)send_authed(RAESS_CONFIG_CMD_FRAME_ID, d);
+    fake_tx_clear();
+    settle();
+    CHECK(config_ack().result == RAESS_CMD_ACK_RESULT_BUSY_CHOICE);
+    CHECK(app_safety()->host.timeout_ms == RAESS_CFG_HOST_TIMEOUT_MS && app_auth_rejects() == 0);
+    for (int i = 0; i < 30; i++) {
+        loop();
+    }
+    CHECK(fake_nv_writes() == writes + SECOC_NV_SLOT_LEN && app_secoc()->reserved == 1001u + SECOC_WINDOW);
+    pack_timeout(d, 300);
+    (void)send_authed(RAESS_CONFIG_CMD_FRAME_ID, d);
+    fake_tx_clear();
+    settle();
+    CHECK(config_ack().result == RAESS_CMD_ACK_RESULT_OK_CHOICE && app_secoc()->floor == 1002u);
+    /* while a renewal is being written, accepted values never pass the bound already on the EEPROM */
+    for (int i = 0; i < 200; i++) {
+        pack_timeout(d, 300);
+        (void)send_authed(RAESS_CONFIG_CMD_FRAME_ID, d);
+        settle();
+        CHECK(app_secoc()->floor <= app_secoc()->reserved);
+    }
+    uint32_t a = 0;
+    uint32_t b = 0;
+    const uint8_t *nv = fake_nv();
+    CHECK(secoc_nv_decode(nv, &a) || secoc_nv_decode(nv + SECOC_NV_SLOT_LEN, &b));
+    (void)secoc_nv_decode(nv, &a);
+    (void)secoc_nv_decode(nv + SECOC_NV_SLOT_LEN, &b);
+    CHECK((a > b ? a : b) >= app_secoc()->floor);
+}
+
 void suite_app(void)
 {
     RUN(boots_into_latched_stop);
@@ -470,4 +670,8 @@ void suite_app(void)
     RUN(profile_and_mode_commands);
     RUN(imu_is_configured_and_filtered);
     RUN(pedal_press_is_reported);
+    RUN(wrong_key_and_missing_mac_are_refused_and_counted);
+    RUN(a_replayed_command_is_refused);
+    RUN(freshness_survives_a_reset);
+    RUN(the_reserve_is_persisted_before_it_is_used);
 }

@@ -45,23 +45,34 @@ static void every_param_checked(void)
 #undef X
 }
 
-static void apply_cmd_uses_dbc_range_too(void)
+static uint8_t apply(cfg_t *c, const struct raess_config_cmd_t *cmd, uint8_t *id)
+{
+    uint8_t d[8];
+    (void)raess_config_cmd_pack(d, cmd, 8);
+    return (uint8_t)cfg_apply_payload(c, d, id);
+}
+
+static void apply_payload_reads_the_muxed_value(void)
 {
     cfg_t c;
     cfg_init(&c);
+    uint8_t id = 0;
     struct raess_config_cmd_t cmd;
     memset(&cmd, 0, sizeof(cmd));
     cmd.param_id = RAESS_CONFIG_CMD_PARAM_ID_PEDAL_DEBOUNCE_MS_CHOICE;
     cmd.pedal_debounce_ms = 25;
-    CHECK(cfg_apply_cmd(&c, &cmd) == CFG_OK);
+    CHECK(apply(&c, &cmd, &id) == CFG_OK && id == cmd.param_id);
     CHECK(cfg_get(&c, cmd.param_id) == 25);
     cmd.pedal_debounce_ms = -1; /* outside the DBC signal range */
-    CHECK(cfg_apply_cmd(&c, &cmd) == CFG_OUT_OF_RANGE);
+    CHECK(apply(&c, &cmd, &id) == CFG_OUT_OF_RANGE);
     cmd.pedal_debounce_ms = 500; /* in the DBC range, outside the configuration's */
-    CHECK(cfg_apply_cmd(&c, &cmd) == CFG_OUT_OF_RANGE);
+    CHECK(apply(&c, &cmd, &id) == CFG_OUT_OF_RANGE);
     CHECK(cfg_get(&c, cmd.param_id) == 25);
+    cmd.param_id = RAESS_CONFIG_CMD_PARAM_ID_FORCE_EPS_HIGH_CHOICE;
+    cmd.force_eps_high = 300000; /* a large value: all four bytes matter */
+    CHECK(apply(&c, &cmd, &id) == CFG_OK && cfg_get(&c, cmd.param_id) == 300000);
     cmd.param_id = 99;
-    CHECK(cfg_apply_cmd(&c, &cmd) == CFG_UNKNOWN_PARAM);
+    CHECK(apply(&c, &cmd, &id) == CFG_UNKNOWN_PARAM && id == 99);
 }
 
 void suite_cfg(void)
@@ -69,5 +80,5 @@ void suite_cfg(void)
     RUN(defaults_from_header);
     RUN(range_edges);
     RUN(every_param_checked);
-    RUN(apply_cmd_uses_dbc_range_too);
+    RUN(apply_payload_reads_the_muxed_value);
 }

@@ -55,7 +55,16 @@ def render(config_path: str, dbc_path: str) -> str:
         "/* Firmware parameters (ConfigCmd ParamId), raw units: RAESS_CFG_<NAME> is the default. */",
         f"#define RAESS_CFG_PARAM_COUNT {len(params)}",
     ]
+    config_cmd = db.get_message_by_name("ConfigCmd")
     for p in params:
+        # the firmware checks only the configuration's range (cfg_apply_payload): it must lie within the
+        # DBC signal's, or a value the DBC forbids could be applied
+        sig = config_cmd.get_signal_by_name(p.signal)
+        dbc_lo, dbc_hi = round(sig.minimum / sig.scale), round(sig.maximum / sig.scale)
+        if p.raw_min < dbc_lo or p.raw_max > dbc_hi:
+            raise ValueError(
+                f"{p.key}: raw range {p.raw_min}..{p.raw_max} is outside the DBC's {p.signal} range {dbc_lo}..{dbc_hi}"
+            )
         out += [
             f"/* {p.key} */",
             f"#define RAESS_CFG_{p.name}_ID {p.param_id}",
@@ -99,7 +108,7 @@ def main() -> int:
     args = ap.parse_args()
     try:
         text = render(args.config, args.dbc)
-    except ConfigError as exc:
+    except (ConfigError, ValueError) as exc:
         print(f"gen_config_header: {exc}", file=sys.stderr)
         return 1
     out = Path(args.output)

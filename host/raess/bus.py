@@ -14,18 +14,24 @@ received, to the session's candump log.
 
 from __future__ import annotations
 
+import collections
+import select
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 import can
+from can.exceptions import error_check
+from can.interfaces.slcan import slcanBus
 
-from raess import e2e
+from raess import e2e, secoc
 from raess.codec import Codec
 from raess.config import Config, load_config
 from raess.freshness import SenderClock
+from raess.paths import repo_root
 from raess.protocol import ProtocolError, auth_message, is_authenticated
 from raess.session import Session
 
@@ -81,9 +87,40 @@ def parse_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return kind, kwargs
 
 
+class SlcanBus(slcanBus):
+    """python-can's SLCAN bus, reading what has arrived in one call.
+
+    Its own ``_read`` takes the serial port one byte per call and, with nothing waiting, blocks for the
+    port's timeout (1 ms) even for ``recv(0)``: measured in the host loop, 3.7 ms of every 8 ms cycle went
+    to draining the firmware's ~430 frames/s. Here a poll returns at once, and a timed receive waits on
+    the port's file descriptor.
+    """
+
+    def _read(self, timeout: float | None) -> str | None:
+        port = self.serialPortOrig
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with error_check("Could not read from serial device"):
+            while True:
+                for i, b in enumerate(self._buffer):
+                    if b in (0x0D, 0x07):  # OK (CR) or ERROR (BEL) ends a reply or a frame line
+                        line = bytes(self._buffer[: i + 1]).decode(errors="replace")
+                        del self._buffer[: i + 1]
+                        return line
+                waiting = port.in_waiting
+                if waiting:
+                    self._buffer.extend(port.read(waiting))
+                    continue
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    return None
+                select.select([port.fileno()], [], [], left)
+
+
 def open_bus(spec: str) -> can.BusABC:
     kind, kwargs = parse_spec(spec)
     try:
+        if kind == "slcan":
+            return SlcanBus(**kwargs)
         return can.Bus(interface=kind, **kwargs)
     except (OSError, can.CanError, ValueError) as exc:
         raise BusSpecError(f"cannot open {spec!r}: {exc}") from exc
@@ -126,6 +163,7 @@ class Link:
         node: str = "HOST",
         session: Session | None = None,
         clock: Callable[[], float] = time.monotonic,
+        key: secoc.DeviceKey | None = None,
     ) -> None:
         self.bus = bus
         self.cfg = cfg or load_config()
@@ -143,9 +181,11 @@ class Link:
         self.sender_clock = SenderClock()
         self.rejected = 0
         self._closed = False
-        # freshness value for authenticated commands: must only grow (the MAC is a placeholder until
-        # the authentication issue; layout fixed in protocol/README.md)
-        self._freshness = int(time.time() * 1000) & 0xFFFFFFFF
+        # authenticated commands (raess.secoc): the key is read when the first command is sent, the
+        # freshness follows the firmware's published floor (AuthStatus)
+        self._key = key
+        self.freshness = secoc.FreshnessCounter()
+        self._held: collections.deque[can.Message] = collections.deque()
 
     # ---- sending -------------------------------------------------------------------------------
     def _next_counter(self, frame_id: int) -> int:
@@ -154,46 +194,77 @@ class Link:
         self._tx_counter[frame_id] = c
         return c
 
-    def send(self, name: str, signals: Mapping[str, Any] | None = None, **kw: Any) -> can.Message:
+    def _build(self, name: str, values: Mapping[str, Any]) -> can.Message:
         msg_def = self.codec.message(name)
-        values = {**(signals or {}), **kw}
         counter = self._next_counter(msg_def.frame_id)
         data = self.codec.encode(name, values, counter)
-        msg = can.Message(arbitration_id=msg_def.frame_id, data=data, is_extended_id=False, timestamp=time.time())
+        return can.Message(arbitration_id=msg_def.frame_id, data=data, is_extended_id=False, timestamp=time.time())
+
+    def _transmit(self, msg: can.Message) -> None:
         self.bus.send(msg)
         if self.session:
             msg.is_rx = False
             self.session.record_frame(msg)
+
+    def send(self, name: str, signals: Mapping[str, Any] | None = None, **kw: Any) -> can.Message:
+        msg = self._build(name, {**(signals or {}), **kw})
+        self._transmit(msg)
         return msg
+
+    def device_key(self) -> secoc.DeviceKey:
+        """The key of ``security.key_file`` (relative to the checkout), read once."""
+        if self._key is None:
+            path = Path(self.cfg["security"]["key_file"])
+            self._key = secoc.read_key(path if path.is_absolute() else repo_root() / path)
+        return self._key
 
     def send_command(
         self, name: str, signals: Mapping[str, Any] | None = None, **kw: Any
     ) -> tuple[can.Message, can.Message]:
-        """Send an authenticated command: the data frame, then its auth frame (ID + 1)."""
+        """Send an authenticated command: the data frame, then at once its auth frame (ID + 1).
+
+        The MAC covers the data frame's payload as sent (E2E CRC and counter included) and the full
+        freshness value; both frames are built before either is sent, so they leave back to back.
+        """
         msg_def = self.codec.message(name)
         if not is_authenticated(msg_def):
             raise ProtocolError(f"{name} is not an authenticated command")
-        data_msg = self.send(name, signals, **kw)
-        self._freshness = (self._freshness + 1) & 0xFFFFFFFF
+        key = self.device_key().key
+        if self.freshness.floor is None:
+            self._learn_floor(timeout=0.3)
+        data_msg = self._build(name, {**(signals or {}), **kw})
+        fresh = self.freshness.next()
         auth = auth_message(msg_def, self.codec.db)
-        auth_msg = self.send(
+        auth_msg = self._build(
             auth.name,
-            DataCounter=data_msg.data[1] & 0x0F,
-            FreshnessLow=self._freshness & 0xFFFF,
-            Mac=self.placeholder_mac(msg_def.frame_id, bytes(data_msg.data), self._freshness),
+            {
+                "DataCounter": data_msg.data[1] & 0x0F,
+                "FreshnessLow": fresh & 0xFFFF,
+                "Mac": secoc.mac(key, msg_def.frame_id, bytes(data_msg.data), fresh),
+            },
         )
+        self._transmit(data_msg)
+        self._transmit(auth_msg)
         return data_msg, auth_msg
 
-    @staticmethod
-    def placeholder_mac(data_id: int, payload: bytes, freshness: int) -> int:
-        """Documented placeholder (protocol/README.md): zero until SipHash/AES-CMAC lands."""
-        del data_id, payload, freshness
-        return 0
+    def _learn_floor(self, timeout: float) -> None:
+        """Read until the firmware's AuthStatus (10 Hz) tells its freshness floor; frames read meanwhile
+        are kept, in order, for :meth:`poll`. Without one the own counter is used (a nack may follow)."""
+        auth_id = self.codec.message("AuthStatus").frame_id
+        deadline = time.monotonic() + timeout
+        while self.freshness.floor is None and (left := deadline - time.monotonic()) > 0:
+            msg = self.bus.recv(left)
+            if msg is None:
+                break
+            if msg.arbitration_id == auth_id:
+                self.accept(msg)
+            else:
+                self._held.append(msg)
 
     # ---- receiving -----------------------------------------------------------------------------
     def poll(self, timeout: float = 0.0) -> Received | Rejected | None:
         """Read one frame (waiting up to ``timeout`` s); None when nothing arrived."""
-        msg = self.bus.recv(timeout)
+        msg = self._held.popleft() if self._held else self.bus.recv(timeout)
         if msg is None:
             return None
         return self.accept(msg)
@@ -228,6 +299,8 @@ class Link:
         rec = Received(msg_def.name, msg_def.frame_id, signals, status, state, now, send_time)
         if status is e2e.Status.OK:
             self._latest[msg_def.name] = rec
+            if msg_def.name == "AuthStatus" and self.node == "HOST":
+                self.freshness.observe_floor(int(signals["FreshnessFloor"]))
         return rec
 
     def _reject(self, msg: can.Message, data: bytes, reason: str) -> Rejected:

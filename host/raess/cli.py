@@ -67,6 +67,20 @@ def cmd_bus_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_key_new(args: argparse.Namespace) -> int:
+    from raess.secoc import KeyFileError, write_key
+
+    try:
+        dk = write_key(args.path)
+    except KeyFileError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    print(f"{dk.path}: a new provisioned device key (mode 0600). Build the firmware with")
+    print(f"  make -C firmware avr PRODUCTION=1 KEY_FILE={dk.path.resolve()}")
+    print("and point security.key_file of the host's configuration at it.")
+    return 0
+
+
 def cmd_config_check(args: argparse.Namespace) -> int:
     from raess.config import ConfigError, firmware_parameters, load_config
 
@@ -184,6 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
     chk = cfg.add_parser("check", help="validate a configuration file")
     chk.add_argument("path", nargs="?", default=None)
     chk.set_defaults(func=cmd_config_check)
+    key = sub.add_parser("key", help="device keys for authenticated commands").add_subparsers(
+        dest="key_command", required=True
+    )
+    new = key.add_parser("new", help="make a per-device key file (never overwrites one)")
+    new.add_argument("path")
+    new.set_defaults(func=cmd_key_new)
     return ap
 
 

@@ -35,9 +35,12 @@ class FirmwareProcess:
         binary: Path | None = None,
         timeout: float = 5.0,
         target: str = "native",
+        nv: Path | None = None,
     ) -> None:
         """``target``: "native" (the Linux process) or "avr" (the ATmega328P image in the simavr board runner,
-        which speaks the same CLI and the serial link only)."""
+        which speaks the same CLI and the serial link only). ``nv``: the native firmware's EEPROM stand-in
+        (default ``run_dir/fw-nv.bin``): a firmware restarted on the same file keeps its authentication
+        freshness floor, as a real UNO keeps its EEPROM."""
         if target == "avr":
             self.binary = binary or paths.repo_root() / "sim" / "avr_board" / "build" / "raess-avr-board"
             elf = paths.repo_root() / "firmware" / "build" / "avr" / "raess-fw.elf"
@@ -49,6 +52,8 @@ class FirmwareProcess:
         elif target == "native":
             self.binary = binary or paths.firmware_binary()
             cmd_head = [str(self.binary)]
+            if self.binary.name == paths.firmware_binary().name:  # not the simavr board runner's CLI
+                cmd_head += ["--nv", str(nv or run_dir / "fw-nv.bin")]
         else:
             raise FirmwareError(f"firmware target {target!r}: 'native' or 'avr'")
         if not self.binary.exists():

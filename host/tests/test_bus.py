@@ -176,3 +176,32 @@ def test_recorded_log_replays_to_the_same_values(pair) -> None:
     for (_, _, sig), rec in zip(replayed, received, strict=False):
         assert sig == rec.signals
     assert replayed[3][2]["HostUptimeMs"] == 99
+
+
+def test_slcan_bus_reads_whole_lines_and_a_poll_never_waits() -> None:
+    """raess.bus.SlcanBus over a real pty: frames split across reads, several per read, a BEL error reply."""
+    import os
+    import pty
+
+    from raess.bus import SlcanBus
+
+    master, slave = pty.openpty()
+    bus = SlcanBus(channel=os.ttyname(slave), tty_baudrate=500000, bitrate=500000, sleep_after_open=0)
+    try:
+        assert bus.recv(0) is None
+        os.write(master, b"t0102AB")  # half a line: nothing yet
+        assert bus.recv(0) is None
+        os.write(master, b"CD\r\at0201FF\rt03")
+        m1 = bus.recv(0)
+        assert bus.recv(0) is None  # the BEL (an error reply) is a line of its own, not a frame
+        m2 = bus.recv(0)
+        assert (m1.arbitration_id, bytes(m1.data)) == (0x010, b"\xab\xcd")
+        assert (m2.arbitration_id, bytes(m2.data)) == (0x020, b"\xff")
+        assert bus.recv(0.01) is None  # the rest of the third line has not come
+        os.write(master, b"00\r")
+        m3 = bus.recv(1.0)
+        assert m3 is not None and m3.arbitration_id == 0x030 and m3.dlc == 0
+    finally:
+        bus.shutdown()
+        os.close(master)
+        os.close(slave)

@@ -56,7 +56,7 @@ DEFINE_FIFO(uint16_t, uart_fifo); /* the inline accessors of avr_uart_t.input */
 #define IMU_SLA 0xD0u /* 0x68 << 1 */
 #define LOCKSTEP_CYCLES_PER_BYTE 40u
 
-enum { MARK_IDLE = 0, MARK_TICK = 1, MARK_FILTER = 2, MARK_IMU_READ = 3, MARKS = 4 };
+enum { MARK_IDLE = 0, MARK_TICK = 1, MARK_FILTER = 2, MARK_IMU_READ = 3, MARK_MAC = 4, MARKS = 5 };
 
 static volatile sig_atomic_t g_stop;
 static avr_t *g_avr;
@@ -512,7 +512,7 @@ static void report(FILE *f, bool json)
     const double busy = total ? 100.0 * (double)(total - slept) / (double)total : 0.0;
     const double loop_wall = total ? 100.0 * (double)g_loop.wall / (double)total : 0.0;
     const double loop_active = total ? 100.0 * (double)g_loop.active / (double)total : 0.0;
-    static const char *names[MARKS] = {"idle", "tick", "filter", "imu_read"};
+    static const char *names[MARKS] = {"idle", "tick", "filter", "imu_read", "mac"};
     const unsigned ramend = 0x8FFu;
     const unsigned stack = g_sp_min <= ramend ? ramend - g_sp_min : 0;
     if (json) {

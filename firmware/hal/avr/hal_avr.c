@@ -8,6 +8,7 @@
  * - hal_mark() writes GPIOR0; main() writes the millis() of each loop() to GPIOR2:GPIOR1 first
  *   (the simavr board runner, sim/avr_board, times the application and steps it by these).
  * The UNO has no CAN controller: the CAN calls are empty. */
+#include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
 #include <avr/sleep.h>
@@ -455,6 +456,24 @@ int hal_i2c_read(uint8_t addr, uint8_t reg, uint8_t *buf, uint8_t n)
 int hal_i2c_write(uint8_t addr, uint8_t reg, const uint8_t *buf, uint8_t n)
 {
     return tw_run(addr, reg, (uint8_t *)buf, n, 0); /* the ISR only reads buf when writing */
+}
+
+/* ---- EEPROM: non-volatile store --------------------------------------------------------------- */
+
+uint8_t hal_nv_read(uint16_t addr)
+{
+    return eeprom_read_byte((const uint8_t *)(uintptr_t)addr);
+}
+
+void hal_nv_write(uint16_t addr, uint8_t value)
+{
+    /* the caller waited for hal_nv_ready(): avr-libc starts the byte and returns without waiting */
+    eeprom_write_byte((uint8_t *)(uintptr_t)addr, value);
+}
+
+bool hal_nv_ready(void)
+{
+    return eeprom_is_ready();
 }
 
 void hal_mark(uint8_t m)

@@ -447,6 +447,61 @@ uint8_t hal_faults(void)
     return g_faults;
 }
 
+/* ---- non-volatile store: a file (EEPROM stand-in) ------------------------------------------- */
+
+static uint8_t g_nv[HAL_NV_SIZE];
+static int g_nv_fd = -1;
+static bool g_nv_loaded;
+
+int native_nv_open(const char *path)
+{
+    memset(g_nv, 0xFF, sizeof(g_nv)); /* a blank EEPROM reads 0xFF */
+    g_nv_fd = open(path, O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+    if (g_nv_fd < 0) {
+        fprintf(stderr, "raess-fw: --nv %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    const ssize_t n = pread(g_nv_fd, g_nv, sizeof(g_nv), 0);
+    if (n < 0) {
+        fprintf(stderr, "raess-fw: --nv %s: cannot read: %s\n", path, strerror(errno));
+        return -1;
+    }
+    if ((size_t)n < sizeof(g_nv) && pwrite(g_nv_fd, g_nv + n, sizeof(g_nv) - (size_t)n, n) < 0) {
+        fprintf(stderr, "raess-fw: --nv %s: cannot write: %s\n", path, strerror(errno));
+        return -1;
+    }
+    g_nv_loaded = true;
+    return 0;
+}
+
+uint8_t hal_nv_read(uint16_t addr)
+{
+    if (!g_nv_loaded) {
+        /* without --nv the freshness bound lives only as long as the process: say so once */
+        memset(g_nv, 0xFF, sizeof(g_nv));
+        g_nv_loaded = true;
+        fprintf(stderr, "raess-fw: no --nv file: authentication freshness does not survive a restart\n");
+    }
+    return addr < HAL_NV_SIZE ? g_nv[addr] : 0xFFu;
+}
+
+void hal_nv_write(uint16_t addr, uint8_t value)
+{
+    if (addr >= HAL_NV_SIZE) {
+        return;
+    }
+    g_nv[addr] = value;
+    /* written through at once: a killed process keeps what it wrote (the kernel has it) */
+    if (g_nv_fd >= 0 && pwrite(g_nv_fd, &value, 1, addr) != 1) {
+        g_faults |= HAL_FAULT_NV;
+    }
+}
+
+bool hal_nv_ready(void)
+{
+    return true;
+}
+
 /* ---- housekeeping --------------------------------------------------------------------------- */
 
 void native_service(void)
@@ -473,6 +528,9 @@ void native_close(void)
     if (g_tx_dropped || g_can_dropped || g_simio_bad) {
         fprintf(stderr, "raess-fw: dropped %lu serial / %lu CAN frames, %lu bad sim-io packets\n",
                 g_tx_dropped, g_can_dropped, g_simio_bad);
+    }
+    if (g_nv_fd >= 0) {
+        close(g_nv_fd);
     }
     if (g_pty_master >= 0) {
         close(g_pty_master);

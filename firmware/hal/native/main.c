@@ -25,12 +25,14 @@ static void on_signal(int sig)
 static void usage(FILE *out)
 {
     fprintf(out,
-            "usage: raess-fw [--pty-link PATH] [--can IFACE] [--sim-io PATH [--lockstep]]\n"
+            "usage: raess-fw [--pty-link PATH] [--can IFACE] [--sim-io PATH [--lockstep]] [--nv FILE]\n"
             "  --pty-link PATH  speak SLCAN on a new pty; PATH becomes a symlink to its slave\n"
             "  --can IFACE      speak raw SocketCAN on IFACE (e.g. vcan0)\n"
             "  --sim-io PATH    connect to the world's sim-I/O socket (protocol/sim-io.md);\n"
             "                   without it inputs are idle (ADC 512, pedals released, IMU zero)\n"
             "  --lockstep       the clock advances only on STEP from sim-io\n"
+            "  --nv FILE        the EEPROM stand-in (created if absent): the authentication\n"
+            "                   freshness bound survives a restart only with it\n"
             "At least one of --pty-link / --can is required.\n"
             "Exit codes: 0 clean stop (SIGTERM/SIGINT), 1 usage, 2 a transport cannot be opened.\n");
 }
@@ -89,10 +91,12 @@ int main(int argc, char **argv)
     static const struct option opts[] = {
         {"pty-link", required_argument, NULL, 'p'}, {"can", required_argument, NULL, 'c'},
         {"sim-io", required_argument, NULL, 's'},   {"lockstep", no_argument, NULL, 'l'},
+        {"nv", required_argument, NULL, 'n'},
         {"help", no_argument, NULL, 'h'},           {NULL, 0, NULL, 0}};
     const char *pty = NULL;
     const char *can = NULL;
     const char *simio = NULL;
+    const char *nv = NULL;
     bool lockstep = false;
     int c;
     while ((c = getopt_long(argc, argv, "", opts, NULL)) != -1) {
@@ -101,6 +105,7 @@ int main(int argc, char **argv)
         case 'c': can = optarg; break;
         case 's': simio = optarg; break;
         case 'l': lockstep = true; break;
+        case 'n': nv = optarg; break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return 1;
         }
@@ -125,7 +130,7 @@ int main(int argc, char **argv)
 
     native_clock_start(lockstep);
     int rc = 0;
-    if ((can && native_can_open(can) != 0) || (simio && native_simio_open(simio, lockstep) != 0) ||
+    if ((nv && native_nv_open(nv) != 0) || (can && native_can_open(can) != 0) || (simio && native_simio_open(simio, lockstep) != 0) ||
         (pty && native_pty_open(pty) != 0)) {
         rc = 2;
     } else {

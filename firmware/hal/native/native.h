@@ -9,6 +9,8 @@
 int native_pty_open(const char *link_path);
 int native_can_open(const char *iface);
 int native_simio_open(const char *path, bool lockstep);
+/* The non-volatile store (hal_nv_*) in a file of HAL_NV_SIZE bytes, created blank (0xFF) if absent. */
+int native_nv_open(const char *path);
 
 void native_clock_start(bool lockstep);
 void native_clock_set(uint32_t ms); /* lockstep only */

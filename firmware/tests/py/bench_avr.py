@@ -67,6 +67,8 @@ def run_board(ticks: int = TICKS) -> dict:
             for tick in range(1, ticks + 1):
                 if tick % 20 == 0:
                     link.send("HostHeartbeat", HostState="READY", HostUptimeMs=tick)
+                if tick % 100 == 50:  # an authenticated command every 100 ms: its MAC is verified on the UNO
+                    link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=20)
                 server.send_inputs(Inputs(tick_ms=tick, imu_regs=_imu_regs(tick)))
                 server.step(tick, timeout=5.0)
                 while link.poll(0.0) is not None:
@@ -87,13 +89,13 @@ def _line(name: str, value: float, unit: str, budget: float | None, fmt: str = "
 def main() -> list[str]:
     flash, ram = sizes()
     rep = run_board()
-    lp, flt, imu = rep["loop"], rep["filter"], rep["imu_read"]
+    lp, flt, imu, mac = rep["loop"], rep["filter"], rep["imu_read"], rep["mac"]
     stack_room = SRAM - ram
     per_tick = lp["wall"] / lp["n"]
     per_step = flt["active"] / flt["n"]  # a FILTER segment is one axis step
     lines = [
         f"AVR image {ELF.relative_to(ROOT)}, emulated ATmega328P at 16 MHz, {lp['n']} ticks "
-        f"(IMU motion, host heartbeat 50 Hz, lockstep)",
+        f"(IMU motion, host heartbeat 50 Hz, a command each 100 ms, lockstep)",
         _line("flash (text + data)", flash, "bytes", FLASH_MAX),
         _line("static RAM (data + bss)", ram, "bytes", RAM_MAX),
         _line("stack high-water mark", rep["stack_bytes"], "bytes", stack_room),
@@ -102,6 +104,8 @@ def main() -> list[str]:
         _line("cycles per Kalman step (one axis), mean", per_step, "cycles", None),
         _line("IMU read (14 bytes I2C), mean wall", imu["wall"] / max(imu["n"], 1), "cycles", None),
         _line("IMU read, CPU awake part", imu["active"] / max(imu["n"], 1), "cycles", None),
+        _line("MAC check (SipHash-2-4, 14 bytes), mean", mac["active"] / max(mac["n"], 1), "cycles", TICK_CYCLES),
+        f"{'MAC checks measured':<40} {mac['n']:>10}",
         _line("CPU: 1 kHz tick + 6 axes at 200 Hz", rep["loop_wall_pct"], "%", CPU_BUDGET_PCT, ".1f"),
         _line("CPU: of which Kalman (6 axes at 200 Hz)", 100 * flt["active"] / rep["cycles"], "%", None, ".1f"),
         _line("CPU: all awake time (incl. ISRs)", rep["cpu_busy_pct"], "%", None, ".1f"),

@@ -1,0 +1,92 @@
+"""Authenticated commands against the real native firmware over its pty (issue: operator console,
+authenticated commands): forged, unauthenticated and replayed commands are refused with a nack and
+counted, and the freshness floor survives a firmware restart on the same EEPROM file."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import can
+import pytest
+from hilkit import wait_for
+from raess import secoc
+from raess.bus import Link, Received, open_bus
+from raess.config import load_config
+from raess.firmware import FirmwareProcess
+
+pytestmark = pytest.mark.timeout(60)
+CFG = load_config()
+
+
+def start(run_dir: Path) -> tuple[FirmwareProcess, Link]:
+    fw = FirmwareProcess(run_dir, nv=run_dir / "eeprom.bin")
+    link = Link(open_bus(fw.spec(CFG["bus"]["serial_baud"], CFG["bus"]["can_bitrate"])), CFG)
+    wait_for(link, lambda r: r.name == "AuthStatus", 5.0)
+    return fw, link
+
+
+def ack_for(link: Link, data: can.Message) -> Received:
+    counter = data.data[1] & 0x0F
+    return wait_for(
+        link,
+        lambda r: r.name == "CmdAck" and r.signals["AckedId"] == data.arbitration_id
+        and r.signals["AckedCounter"] == counter,
+        5.0,
+    )  # fmt: skip
+
+
+def rejects(link: Link) -> int:
+    return int(wait_for(link, lambda r: r.name == "AuthStatus", 2.0).signals["AuthRejects"])
+
+
+def test_forged_and_unauthenticated_commands_are_refused_and_counted(tmp_path: Path) -> None:
+    fw, link = start(tmp_path)
+    try:
+        status = wait_for(link, lambda r: r.name == "AuthStatus", 2.0)
+        assert status.signals["KeyKind"] == "DEVELOPMENT"  # this tree's own key, never a production one
+        # an attacker without the key: a MAC under another key
+        forger = Link(link.bus, CFG, key=secoc.DeviceKey(bytes(16), False, Path("forged")))
+        forger.freshness.observe_floor(int(status.signals["FreshnessFloor"]))
+        forger._tx_counter = link._tx_counter  # who watched the bus continues the alive counters: E2E is no security
+        data, _ = forger.send_command("ConfigCmd", ParamId="HOST_TIMEOUT_MS", HostTimeoutMs=900)
+        assert ack_for(link, data).signals["Result"] == "AUTH_FAILED"
+        # a data frame without its auth frame
+        data = link.send("ConfigCmd", ParamId="HOST_TIMEOUT_MS", HostTimeoutMs=900)
+        assert ack_for(link, data).signals["Result"] == "AUTH_TIMEOUT"
+        assert rejects(link) == 2
+        # the genuine host is still heard, and only it changes the parameter
+        data, _ = link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=25)
+        assert ack_for(link, data).signals["Result"] == "OK"
+    finally:
+        link.close()
+        fw.stop()
+
+
+def test_a_recorded_command_replayed_after_a_restart_is_refused(tmp_path: Path) -> None:
+    fw, link = start(tmp_path)
+    try:
+        data, auth = link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=30)
+        assert ack_for(link, data).signals["Result"] == "OK"
+    finally:
+        link.close()
+        fw.stop()
+    fw, link = start(tmp_path)  # a reset: same EEPROM, new E2E receivers
+    try:
+        floor = int(wait_for(link, lambda r: r.name == "AuthStatus", 2.0).signals["FreshnessFloor"])
+        assert floor >= int(link.codec.db.decode_message(auth.arbitration_id, auth.data)["FreshnessLow"])
+        link.bus.send(data)  # byte for byte as recorded
+        link.bus.send(auth)
+        t0 = time.monotonic()
+        assert ack_for(link, data).signals["Result"] == "REPLAYED"
+        assert time.monotonic() - t0 < 1.0
+        assert rejects(link) == 1
+        # the host follows the published floor: its next command is fresh (its alive counters step
+        # past the replayed frames', which the firmware's E2E receivers have now seen)
+        link._next_counter(data.arbitration_id)
+        link._next_counter(auth.arbitration_id)
+        data, _ = link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=35)
+        assert ack_for(link, data).signals["Result"] == "OK"
+    finally:
+        link.close()
+        fw.stop()
