@@ -2,13 +2,26 @@
 
 #define U32_MAX 0xFFFFFFFFul
 
-static uint32_t sat_add(uint32_t a, uint32_t b)
+/* C < ALARM before an increment, so C + U fits its byte; and a segment that reaches the alarm has at
+ * least one sample besides the alarm's own (C rises by at most U a sample from 0) */
+_Static_assert(KALMAN_CUSUM_ALARM + KALMAN_CUSUM_UP <= 255u, "the CUSUM statistic is a uint8_t");
+_Static_assert(KALMAN_CUSUM_ALARM > KALMAN_CUSUM_UP, "the segment must not be empty at the alarm");
+
+/* noinline throughout: each helper is used a few times, and on the AVR every inlined copy of 32-bit
+ * arithmetic costs flash (the image is within a few hundred bytes of its 16 KB budget); noinline is a
+ * GCC/Clang attribute, harmless elsewhere */
+__attribute__((noinline)) static uint32_t sat_add(uint32_t a, uint32_t b)
 {
     const uint32_t s = a + b;
     return s < a ? U32_MAX : s;
 }
 
-static uint32_t sat_q4(int32_t raw)
+__attribute__((noinline)) static int32_t clamp(int32_t v, int32_t lo, int32_t hi)
+{
+    return v < lo ? lo : v > hi ? hi : v;
+}
+
+__attribute__((noinline)) static uint32_t sat_q4(int32_t raw)
 {
     if (raw <= 0) {
         return 0;
@@ -51,35 +64,32 @@ __attribute__((always_inline)) static inline uint32_t mul16(uint16_t a, uint16_t
 #endif
 }
 
-/* a * b = *hi * 2^32 + return value (the full 64-bit product) */
-__attribute__((noinline)) static uint32_t mul32(uint32_t a, uint32_t b, uint32_t *hi)
+/* a 64-bit value as its halves: the AVR code never needs 64-bit arithmetic */
+typedef struct {
+    uint32_t lo, hi;
+} u64_t;
+
+/* the full 64-bit product a * b (returned in registers: no memory traffic) */
+__attribute__((noinline)) static u64_t mul32(uint32_t a, uint32_t b)
 {
     const uint16_t al = (uint16_t)a, ah = (uint16_t)(a >> 16);
     const uint16_t bl = (uint16_t)b, bh = (uint16_t)(b >> 16);
     const uint32_t ll = mul16(al, bl);
     const uint32_t m1 = mul16(al, bh);
     const uint32_t m2 = mul16(ah, bl);
-    uint32_t h = mul16(ah, bh);
+    u64_t r;
+    r.hi = mul16(ah, bh);
     const uint32_t mid = m1 + m2;
     if (mid < m1) {
-        h += 0x10000ul; /* the carry of the middle sum is worth 2^48 */
+        r.hi += 0x10000ul; /* the carry of the middle sum is worth 2^48 */
     }
-    const uint32_t lo = ll + (mid << 16);
-    h += (mid >> 16) + (lo < ll ? 1u : 0u);
-    *hi = h;
-    return lo;
-}
-
-/* v, opaque to the optimiser: keeps a shift by 12 as a byte move plus a shift by 4 (avr-gcc -Os
- * otherwise emits a 12-round bit loop) */
-static inline uint32_t opaque(uint32_t v)
-{
-    __asm__("" : "+r"(v));
-    return v;
+    r.lo = ll + (mid << 16);
+    r.hi += (mid >> 16) + (r.lo < ll ? 1u : 0u);
+    return r;
 }
 
 /* (ah:al) > (bh:bl) */
-static uint8_t gt64(uint32_t ah, uint32_t al, uint32_t bh, uint32_t bl)
+__attribute__((noinline)) static uint8_t gt64(uint32_t ah, uint32_t al, uint32_t bh, uint32_t bl)
 {
     return ah > bh || (ah == bh && al > bl);
 }
@@ -93,68 +103,75 @@ __attribute__((noinline)) static uint32_t mul_q16(uint32_t a, uint32_t k)
     return mul16((uint16_t)(a >> 16), (uint16_t)k) + ((mul16((uint16_t)a, (uint16_t)k) + 0x8000u) >> 16);
 }
 
-/* floor(num * 2^16 / den) for num < den <= 0xFFFF (< 2^16); *rem: the remainder. Restoring long
- * division, 16 quotient bits: a 32/16 division instead of libgcc's 32/32 one. */
-__attribute__((noinline)) static uint16_t div_q16(uint16_t num, uint16_t den, uint16_t *rem)
+/* v = num * 2^16 + lo with num < den: floor(v / den) (it fits 16 bits) in the low half, the remainder
+ * in the high half (in registers: no memory traffic). Restoring long division of one 32-bit register,
+ * remainder : dividend, the quotient bits shifted in as the dividend's bits shift out: a 32/16
+ * division instead of libgcc's 32/32 one. */
+__attribute__((noinline)) static uint32_t div_q16(uint32_t v, uint16_t den)
 {
-    uint16_t r = num;
-    uint16_t q = 0;
+#if defined(__AVR__)
+    /* avr-gcc -Os makes ~22 cycles a bit of the C loop below; this is ~14 (a carry out of the
+     * remainder means it exceeds den: subtract, modulo 2^16; inc sets the bit the shift cleared) */
+    uint8_t n = 16;
+    __asm__("1:\n\t"
+            "lsl  %A0\n\t"
+            "rol  %B0\n\t"
+            "rol  %C0\n\t"
+            "rol  %D0\n\t"
+            "brcs 2f\n\t"
+            "cp   %C0, %A2\n\t"
+            "cpc  %D0, %B2\n\t"
+            "brcs 3f\n\t"
+            "2:\n\t"
+            "sub  %C0, %A2\n\t"
+            "sbc  %D0, %B2\n\t"
+            "inc  %A0\n\t"
+            "3:\n\t"
+            "dec  %1\n\t"
+            "brne 1b"
+            : "+r"(v), "+r"(n)
+            : "r"(den));
+#else
     for (uint8_t i = 0; i < 16u; i++) {
-        const uint8_t carry = (uint8_t)(r >> 15);
-        r = (uint16_t)(r << 1);
-        q = (uint16_t)(q << 1);
-        if (carry || r >= den) {
-            r = (uint16_t)(r - den); /* modulo 2^16: the true value 2^16 + r - den < den fits */
-            q |= 1u;
+        const uint8_t carry = (uint8_t)(v >> 31);
+        v <<= 1;
+        if (carry || (uint16_t)(v >> 16) >= den) {
+            v = v - ((uint32_t)den << 16) + 1u; /* modulo 2^32: the true 2^16 + r - den < den fits */
         }
     }
-    *rem = r;
-    return q;
-}
-
-/* round(((2^16 - d) r + d y2 - d p) / 2^16), floored at 0, for 1 <= d <= 2^16: the Sage-Husa blend.
- * As 48-bit values (high 32 bits, low 16 bits): (2^16 - d) r + d y2 <= 2^16 max(r, y2) < 2^48. */
-__attribute__((noinline)) static uint32_t blend_q16(uint32_t r, uint32_t y2, uint32_t p, uint32_t d)
-{
-    if (d >= 65536u) {
-        return y2 > p ? y2 - p : 0u;
-    }
-    const uint16_t e = (uint16_t)(65536u - d);
-    const uint16_t dd = (uint16_t)d;
-    /* each sum is a convex combination times 2^16 of 16-bit halves: < 2^32 */
-    const uint32_t kl = mul16(e, (uint16_t)r) + mul16(dd, (uint16_t)y2);
-    const uint32_t kh = mul16(e, (uint16_t)(r >> 16)) + mul16(dd, (uint16_t)(y2 >> 16)) + (kl >> 16);
-    const uint32_t ml = mul16(dd, (uint16_t)p);
-    const uint32_t mh = mul16(dd, (uint16_t)(p >> 16)) + (ml >> 16);
-    const uint16_t kl16 = (uint16_t)kl, ml16 = (uint16_t)ml;
-    if (kh < mh || (kh == mh && kl16 <= ml16)) {
-        return 0;
-    }
-    const int32_t low = (int32_t)kl16 + 32768 - (int32_t)ml16; /* -32767 .. 98303 */
-    uint32_t v = kh - mh;
-    if (low < 0) {
-        v -= 1u;
-    } else if (low >= 65536) {
-        v += 1u;
-    }
+#endif
     return v;
 }
 
-/* num / den in Q16 for 0 <= num <= den, den > 0: both scaled down to 16 bits first (relative error
- * < 2^-15), then round(num * 2^16 / den) */
-static uint32_t ratio_q16(uint32_t num, uint32_t den)
+/* floor(num / den) for den >= 1: two 16-bit digits of long division (the first only when needed) */
+__attribute__((noinline)) static uint32_t div32(uint32_t num, uint16_t den)
 {
+    uint32_t h = num >> 16; /* the high quotient digit : the remainder so far */
+    if ((uint16_t)h >= den) {
+        h = div_q16(h, den);
+        h = (h >> 16) | (h << 16);
+    }
+    const uint32_t l = div_q16((h << 16) | (uint16_t)num, den);
+    return (h & 0xFFFF0000ul) | (uint16_t)l;
+}
+
+/* round(num * 2^16 / den) for 0 <= num <= den, den > 0: den scaled down to 16 bits (relative error
+ * < 2^-15) and num by the same shift, the bits it loses kept as the division's low word (so a small
+ * ratio keeps its relative precision too) */
+__attribute__((noinline)) static uint32_t ratio_q16(uint32_t num, uint32_t den)
+{
+    uint16_t lo = 0;
     while (den > 0xFFFFu) {
+        lo = (uint16_t)((lo >> 1) | ((uint16_t)(num & 1u) << 15));
         num >>= 1;
         den >>= 1;
     }
-    if (den == 0 || num >= den) {
+    if (num >= den) {
         return 65536u;
     }
-    uint16_t rem;
-    const uint32_t q = div_q16((uint16_t)num, (uint16_t)den, &rem);
-    /* floor((num 2^16 + floor(den / 2)) / den) = q + (rem + floor(den / 2) >= den) */
-    return q + ((uint32_t)rem + (den >> 1) >= den ? 1u : 0u);
+    const uint32_t qr = div_q16((num << 16) | lo, (uint16_t)den);
+    /* floor((N + floor(den / 2)) / den) = q + (rem + floor(den / 2) >= den) */
+    return (uint16_t)qr + ((qr >> 16) + (den >> 1) >= den ? 1u : 0u);
 }
 
 void kalman_params(kalman_params_t *p, int32_t process_noise, int32_t meas_noise_init,
@@ -170,85 +187,68 @@ void kalman_params(kalman_params_t *p, int32_t process_noise, int32_t meas_noise
     if (p->r_init < p->r_min) {
         p->r_init = p->r_min;
     }
-    if (forgetting < 0) {
-        forgetting = 0;
-    } else if (forgetting > 9999) {
-        forgetting = 9999;
-    }
-    uint32_t b = ((uint32_t)forgetting * 65536u + 5000u) / 10000u;
-    if (b < 32768u) {
-        b = 32768u; /* b >= 0.5: keeps (1 - b) << 16 within 32 bits */
-    }
-    p->b = (uint16_t)b;
-    p->one_minus_b = (uint16_t)(65536u - b);
-    if (gate_sigma < 0) {
-        gate_sigma = 0;
-    } else if (gate_sigma > 65535) {
-        gate_sigma = 65535;
-    }
-    p->gate2 = (uint32_t)gate_sigma * (uint32_t)gate_sigma;
-    p->release = (uint8_t)(gate_release < 0 ? 0 : gate_release > 255 ? 255 : gate_release);
+    /* the window W = round(1 / (1 - b)), b = forgetting 1e-4 clamped to 0.5 .. 0.9999 */
+    const uint16_t den = (uint16_t)(10000 - clamp(forgetting, 5000, 9999));
+    p->w = (uint16_t)((10000u + den / 2u) / den);
+    const uint16_t g = (uint16_t)clamp(gate_sigma, 0, 65535);
+    p->gate2 = mul16(g, g);
+    p->release = (uint8_t)clamp(gate_release, 0, 255);
     p->adapt = 1;
     p->gate = 1;
 }
 
 void kalman_init(kalman_t *f, const kalman_params_t *p)
 {
-    f->x = 0;
+    *f = (kalman_t){0};
     f->p = p->r_init;
-    f->outliers = 0;
-    f->run_neg = 0;
-    f->init = 0;
     kalman_restart_adaptation(f, p);
 }
 
 void kalman_restart_adaptation(kalman_t *f, const kalman_params_t *p)
 {
     f->r = p->r_init;
-    f->bk = p->b; /* b^1: the first update has d_1 = 1 */
+    f->n = 0; /* the first update has d = 1 */
+    f->cusum = 0;
 }
 
-int32_t kalman_step(kalman_t *f, const kalman_params_t *p, int32_t z, kalman_info_t *info)
+/* noinline: with -flto avr-gcc inlines it into the main loop, its one caller, where it took ~800 bytes
+ * more flash than out of line */
+__attribute__((noinline)) int32_t kalman_step(kalman_t *f, const kalman_params_t *p, int32_t z,
+                                              kalman_info_t *info)
 {
-    kalman_info_t dummy;
-    kalman_info_t *inf = info ? info : &dummy;
-    if (z > KALMAN_Z_MAX) {
-        z = KALMAN_Z_MAX;
-    } else if (z < -KALMAN_Z_MAX) {
-        z = -KALMAN_Z_MAX;
+    z = clamp(z, -KALMAN_Z_MAX, KALMAN_Z_MAX);
+    uint32_t r = f->r;
+    if (r < p->r_min) {
+        r = p->r_min; /* R_min may have been raised at run time */
     }
-    if (f->r < p->r_min) {
-        f->r = p->r_min; /* R_min may have been raised at run time */
-    }
+    int32_t y = 0;
+    uint32_t s = r;
+    uint32_t k = 65536u;
+    uint8_t outcome = KALMAN_INIT;
     if (!f->init) {
         f->init = 1;
         f->x = z;
-        f->p = f->r;
-        inf->y = 0;
-        inf->s = f->r;
-        inf->k = 65536u;
-        inf->outcome = KALMAN_INIT;
-        return f->x;
-    }
-    uint32_t p_prior = sat_add(f->p, p->q);
-    const int32_t y = z - f->x; /* |y| < 2^25 */
-    uint32_t s = sat_add(p_prior, f->r);
-    const uint32_t uy = y < 0 ? (uint32_t)-y : (uint32_t)y;
-    /* y^2 >> 12: Q16 -> Q4, saturated (|y| > 16 m/s^2) */
-    uint32_t hi;
-    uint32_t y2 = mul32(uy, uy, &hi);
-    y2 = (hi >> 12) ? U32_MAX : (opaque(hi << 16) << 4) | (opaque(y2 >> 8) >> 4);
-    uint8_t outcome = KALMAN_ACCEPTED;
-    uint8_t outlier = 0;
-    if (p->gate) {
-        /* G = g^2 S and Y = 10^4 y^2 (both in 1e-4 sigma^2 units), as 64-bit values */
-        uint32_t g_hi;
-        const uint32_t g_lo = mul32(p->gate2, s, &g_hi);
-        uint32_t y_hi;
-        const uint32_t y_lo = mul32(y2, 10000u, &y_hi); /* < 2^46 */
-        /* the run: consecutive innovations on one side, each beyond g/2 sigma
-         * (not y^2 * 4 * 10^4 < g^2 S) */
-        if (!gt64(g_hi, g_lo, (y_hi << 2) | ((uint8_t)(y_lo >> 24) >> 6), y_lo << 2)) {
+        f->p = r;
+    } else {
+        uint32_t p_prior = sat_add(f->p, p->q);
+        y = z - f->x; /* |y| < 2^25 */
+        s = sat_add(p_prior, r);
+        const uint32_t uy = y < 0 ? 0u - (uint32_t)y : (uint32_t)y;
+        /* y^2 >> 12 (Q16 -> Q4) = the high half of (2^10 y)^2, saturated from |y| >= 2^22 (16 m/s^2) */
+        const uint32_t y2 = uy >= (1ul << 22) ? U32_MAX : mul32(uy << 10, uy << 10).hi;
+        outcome = KALMAN_ACCEPTED;
+        uint8_t large = 0;
+        uint8_t outlier = 0;
+        if (p->gate || p->adapt) {
+            /* G = g^2 S and Y = 10^4 y^2 (both in 1e-4 sigma^2 units) */
+            const u64_t g2s = mul32(p->gate2, s);
+            const u64_t y4 = mul32(y2, 10000u); /* < 2^46 */
+            /* large: beyond g/2 sigma, i.e. not G > 4 Y */
+            large = !gt64(g2s.hi, g2s.lo, (y4.hi << 2) | ((uint8_t)(y4.lo >> 24) >> 6), y4.lo << 2);
+            outlier = p->gate && gt64(y4.hi, y4.lo, g2s.hi, g2s.lo); /* y^2 / S > g^2 */
+        }
+        if (p->gate && large) {
+            /* the run: consecutive large innovations on one side */
             if (f->outliers && (y < 0) != (f->run_neg != 0)) {
                 f->outliers = 0; /* the other side starts a new run */
             }
@@ -259,63 +259,87 @@ int32_t kalman_step(kalman_t *f, const kalman_params_t *p, int32_t z, kalman_inf
         } else {
             f->outliers = 0;
         }
-        outlier = gt64(y_hi, y_lo, g_hi, g_lo); /* y^2 / S > g^2 */
-    } else {
-        f->outliers = 0;
-    }
-    if (f->outliers > p->release || (!outlier && f->outliers >= KALMAN_RUN_CONFIRM)) {
-        /* the gate lets go: a real change, not an impulse */
-        p_prior = sat_add(p_prior, y2);
-        s = sat_add(p_prior, f->r);
-        outcome = KALMAN_RELEASED;
-        f->outliers = 0;
-    } else if (outlier) {
-        /* rejected, prediction only */
-        f->p = p_prior;
-        inf->y = y;
-        inf->s = s;
-        inf->k = 0;
-        inf->outcome = KALMAN_REJECTED;
-        return f->x;
-    }
-    const uint32_t k = ratio_q16(p_prior, s);
-    const uint32_t dx = mul_q16(uy, k); /* |K y| <= |y| */
-    f->x += y < 0 ? -(int32_t)dx : (int32_t)dx;
-    f->p = mul_q16(p_prior, 65536u - k);
-    if (p->adapt && outcome == KALMAN_ACCEPTED) {
-        uint32_t d = p->one_minus_b;
-        if (f->bk) {
-            /* d = min((1 - b) 2^16 / (2^16 - b^k), 2^16), floor; once b^k has underflowed to 0 (after
-             * ~360 updates at b = 0.97) d is the constant 1 - b and no division is left */
-            const uint32_t den = 65536u - f->bk; /* 1 .. 65535 */
-            if (p->one_minus_b >= den) {
-                d = 65536u;
-            } else {
-                uint16_t rem;
-                d = div_q16(p->one_minus_b, (uint16_t)den, &rem);
+        if (p->adapt) {
+            /* the change detector (CUSUM on the large indicator) */
+            if (large) {
+                if (!f->cusum) {
+                    f->seg = 0; /* a new segment: the change would have started here */
+                    f->seg_n = 0;
+                }
+                f->cusum = (uint8_t)(f->cusum + KALMAN_CUSUM_UP);
+            } else if (f->cusum) {
+                f->cusum--;
             }
-            f->bk = (uint16_t)mul_q16(f->bk, p->b);
+            if (f->cusum >= KALMAN_CUSUM_ALARM) {
+                /* the noise has risen: R from the segment alone, worth its m >= 1 samples; P- at least R */
+                const uint32_t m = div32(f->seg, f->seg_n);
+                r = m > sat_add(p_prior, p->r_min) ? m - p_prior : p->r_min;
+                f->n = f->seg_n;
+                f->cusum = 0;
+                if (p_prior < r) {
+                    p_prior = r;
+                }
+                s = sat_add(p_prior, r);
+            } else if (f->cusum && f->seg_n < 255u) {
+                f->seg = sat_add(f->seg, y2);
+                f->seg_n++;
+            }
         }
-        /* R = (1 - d) R + d (y^2 - P-), as (2^16 - d) R + d y^2 - d P-, floored at 0, then R_min */
-        const uint32_t r = blend_q16(f->r, y2, p_prior, d);
-        f->r = r < p->r_min ? p->r_min : r;
+        if (f->outliers > p->release) {
+            /* the gate lets go: a real change, not an impulse */
+            p_prior = sat_add(p_prior, y2);
+            s = sat_add(p_prior, r);
+            outcome = KALMAN_RELEASED;
+            f->outliers = 0;
+        } else if (outlier) {
+            outcome = KALMAN_REJECTED; /* prediction only */
+        }
+        if (outcome == KALMAN_REJECTED) {
+            f->p = p_prior;
+            k = 0;
+        } else {
+            /* K = P- / S in Q16 and P = (1 - K) P- = K R: with a = min(P-, R) and L = a / S <= 1/2 (the
+             * smaller of K and 1 - K), P = a (1 - L), whose factor 1 - L >= 1/2 keeps its relative
+             * precision (after a release K ~ 1 and 1 - K is a few LSB) */
+            const uint32_t a = p_prior <= r ? p_prior : r;
+            const uint32_t l = ratio_q16(a, s);
+            k = a == p_prior ? l : 65536u - l;
+            const uint32_t dx = mul_q16(uy, k); /* |K y| <= |y| */
+            f->x = (int32_t)((uint32_t)f->x + (y < 0 ? 0u - dx : dx));
+            f->p = mul_q16(a, 65536u - l);
+        }
+        if (p->adapt && outcome == KALMAN_ACCEPTED) {
+            /* R = (1 - 1/n) R + (1/n) (y^2 - P-) = R + (y^2 - S) / n, n = min(updates, W): exact to
+             * the Q4 LSB (a weight in Q16 would be 0.7 % off at W = 1000); floored at 0, then R_min */
+            if (f->n < p->w) {
+                f->n++;
+            }
+            if (y2 >= s) {
+                r = sat_add(r, div32(y2 - s, f->n));
+            } else {
+                const uint32_t dec = div32(s - y2, f->n);
+                r = dec < r ? r - dec : 0u;
+            }
+            if (r < p->r_min) {
+                r = p->r_min;
+            }
+        }
     }
-    inf->y = y;
-    inf->s = s;
-    inf->k = k;
-    inf->outcome = outcome;
+    f->r = r;
+    if (info) {
+        info->y = y;
+        info->s = s;
+        info->k = k;
+        info->outcome = outcome;
+    }
     return f->x;
 }
 
 int16_t kalman_milli(const kalman_t *f)
 {
-    const int32_t x = f->x; /* |x| <= 2^24 + 2^25: no overflow below */
-    /* round half away from zero; unsigned shifts, not a signed division (a libgcc call on the AVR) */
-    int32_t m = x >= 0 ? (int32_t)(((uint32_t)x + 128u) >> 8) : -(int32_t)(((uint32_t)-x + 128u) >> 8);
-    if (m > 32767) {
-        m = 32767;
-    } else if (m < -32768) {
-        m = -32768;
-    }
-    return (int16_t)m;
+    /* round half away from zero: floor((x + 128) / 2^8) for x >= 0, floor((x + 127) / 2^8) below
+     * (GCC's >> of a negative int32 is arithmetic: a shift, not a libgcc division on the AVR);
+     * |x| <= 2^24 + 2^25: no overflow */
+    const int32_t x = f->x;
+    return (int16_t)clamp((x + (x < 0 ? 127 : 128)) >> 8, -32768, 32767);
 }

@@ -4,12 +4,19 @@
 Paper 1, Sec. III.B / Fig. 5 ("filter out impurity mutation information"): per axis a random-walk model
 x_k = x_{k-1} + w_k, z_k = x_k + v_k (F = H = 1), w ~ N(0, Q), v ~ N(0, R_k), with
 
-* the innovation gate: a run = consecutive innovations beyond g/2 sigma on the same side; y^2 > g^2 S is
-  an outlier and rejected (prediction only) unless the run has grown past N; then, and for an inlier
-  that is the RUN_CONFIRM-th or later of a run, the sample is released: P- += y^2 and a normal update
-  (no R adaptation);
-* Sage-Husa adaptation of R with forgetting factor b (Sage & Husa 1969; ANCHORS.md):
-  d_k = (1 - b) / (1 - b^k), R_k = (1 - d_k) R_{k-1} + d_k (y_k^2 - H P-_k H^T), R_k >= R_min;
+* large innovations: y^2 >= (g/2)^2 S; outliers: y^2 > g^2 S;
+* a change detector for a rise of the noise variance: Page's CUSUM (Page 1954; Basseville & Nikiforov
+  1993, Sec. 2.2) on the large indicator, C = max(0, C + CUSUM_UP) or max(0, C - 1); the segment is the
+  samples since C left 0, their y^2 summed; at C >= CUSUM_ALARM (alarm sample not in the segment) R
+  restarts from the segment: R = max(mean(y^2) - P-, R_min), worth its m samples (n = m),
+  P- = max(P-, R), C = 0;
+* the innovation gate: a run = consecutive large innovations on the same side; an outlier is rejected
+  (prediction only) unless it is the (N+1)-th or later of a run; that sample, inlier or outlier, is
+  released: P- += y^2 and a normal update (no R adaptation);
+* Sage-Husa adaptation of R (Sage & Husa 1969; ANCHORS.md) on the accepted samples with the weight
+  d = 1/n, n = min(accepted updates since the (re)start, W), W = round(1 / (1 - b)) the window of the
+  forgetting factor b: R = (1 - d) R + d (y^2 - H P- H^T), R >= R_min (the running mean of the first W
+  updates, then exponential forgetting with factor 1 - 1/W);
 * the first sample initialises x = z, P = R = R_init.
 """
 
@@ -21,7 +28,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 INIT, ACCEPTED, REJECTED, RELEASED = 0, 1, 2, 3
-RUN_CONFIRM = 2  # src/kalman.h KALMAN_RUN_CONFIRM
+CUSUM_UP, CUSUM_ALARM = 4, 28  # src/kalman.h KALMAN_CUSUM_UP, KALMAN_CUSUM_ALARM
 
 
 @dataclass(frozen=True)
@@ -31,11 +38,17 @@ class Params:
     q: int = 10000  # process noise, 1e-6 (m/s^2)^2
     r_init: int = 50000  # 1e-6
     r_min: int = 1000  # 1e-6
-    forgetting: int = 9700  # 1e-4
+    forgetting: int = 9990  # 1e-4
     gate_sigma: int = 400  # 1e-2 sigma
-    release: int = 5
+    release: int = 2
     adapt: bool = True
     gate: bool = True
+
+    @property
+    def window(self) -> int:
+        """W = round(1 / (1 - b)), b clamped to 0.5 .. 0.9999 (src/kalman.c kalman_params)."""
+        den = 10000 - min(max(self.forgetting, 5000), 9999)
+        return (10000 + den // 2) // den
 
     @property
     def si(self) -> tuple[float, float, float, float, float]:
@@ -55,32 +68,53 @@ def plain_kf(q: float, r: float, z0: float, p0: float) -> KalmanFilter:
 
 
 def reference(z: np.ndarray, p: Params) -> dict[str, np.ndarray]:
-    """Run the reference over measurements ``z`` (SI units); per sample: x, R, P, outcome, y, S."""
-    q, r_init, r_min, b, g = p.si
+    """Run the reference over measurements ``z`` (SI units); per sample: x, R, P, outcome, y, S, and
+    whether the change detector restarted R."""
+    q, r_init, r_min, _, g = p.si
     n = len(z)
     out = {k: np.zeros(n) for k in ("x", "r", "p", "y", "s")}
     outcome = np.zeros(n, np.uint8)
+    restart = np.zeros(n, bool)
     kf = plain_kf(q, r_init, float(z[0]), r_init)
     r = r_init
-    bk = b  # b^k for the next accepted update, k = 1
+    n_upd = 0  # accepted updates of R since its (re)start
     outliers = 0
     run_neg = False
+    cusum, seg, seg_n = 0, 0.0, 0
     out["x"][0], out["r"][0], out["p"][0], out["s"][0] = z[0], r, r_init, r
     for i in range(1, n):
         kf.predict()
         p_prior = float(kf.P[0, 0])
         y = float(z[i] - kf.x[0, 0])
         s = p_prior + r
-        res = ACCEPTED
-        if p.gate and y * y * 4 >= g * g * s:  # a large innovation: the run goes on (or starts)
+        large = (p.gate or p.adapt) and y * y * 4 >= g * g * s
+        outlier = p.gate and y * y > g * g * s
+        if p.gate and large:  # the run goes on (or starts)
             if outliers and (y < 0) != run_neg:
                 outliers = 0
             run_neg = y < 0
             outliers += 1
         else:
             outliers = 0
-        outlier = p.gate and y * y > g * g * s
-        if outliers > p.release or (not outlier and outliers >= RUN_CONFIRM):
+        if p.adapt:
+            if large:
+                if cusum == 0:
+                    seg, seg_n = 0.0, 0
+                cusum += CUSUM_UP
+            elif cusum:
+                cusum -= 1
+            if cusum >= CUSUM_ALARM:  # the noise has risen: R from the segment alone
+                r = max(seg / seg_n - p_prior, r_min)
+                n_upd, cusum = seg_n, 0
+                restart[i] = True
+                p_prior = max(p_prior, r)
+                kf.P = np.array([[p_prior]])
+                s = p_prior + r
+            elif cusum and seg_n < 255:
+                seg += y * y
+                seg_n += 1
+        res = ACCEPTED
+        if outliers > p.release:
             kf.P = np.array([[p_prior + y * y]])  # the gate lets go: the model admits the jump
             s = float(kf.P[0, 0]) + r
             res = RELEASED
@@ -92,12 +126,12 @@ def reference(z: np.ndarray, p: Params) -> dict[str, np.ndarray]:
         kf.R = np.array([[r]])
         kf.update(np.array([[z[i]]]))
         if p.adapt and res == ACCEPTED:
-            d = (1.0 - b) / (1.0 - bk) if bk > 2**-16 else 1.0 - b
-            bk *= b
-            r = max((1.0 - d) * r + d * (y * y - p_prior), r_min)
+            n_upd = min(n_upd + 1, p.window)
+            r = max(r + (y * y - s) / n_upd, r_min)  # = (1 - 1/n) R + (1/n) (y^2 - P-)
         outcome[i] = res
         out["x"][i], out["r"][i], out["p"][i], out["y"][i], out["s"][i] = kf.x[0, 0], r, kf.P[0, 0], y, s
     out["outcome"] = outcome
+    out["restart"] = restart
     return out
 
 

@@ -1,6 +1,7 @@
 """The firmware's adaptive IMU filter (src/kalman.c, paper 1 Sec. III.B, Fig. 5) against filterpy and
 against the filterpy-based reference of the same algorithm (kalman_ref.py), and its five required
-behaviours (firmware issue, item 1).
+behaviours (firmware issue, item 1), each for every seed tested (readings: docs/paper-notes.md, "Kalman
+criteria readings").
 
 Vectors are generated here from fixed seeds rather than committed: the inputs are a pure function of the
 seed and the expected outputs come from filterpy at test time, so they can never be stale.
@@ -65,57 +66,94 @@ def test_adaptive_gated_filter_matches_the_reference(seed: int) -> None:
     ref = reference(z, DEFAULT)
     out = fw(DEFAULT).run(to_q8(z))
     assert np.array_equal(out["outcome"], ref["outcome"])
-    assert np.count_nonzero(ref["outcome"] == REJECTED) >= 8  # the vectors do exercise the gate
+    # the vectors exercise the gate and the change detector's restart of R (seed 2 the release too)
+    assert np.count_nonzero(ref["outcome"] == REJECTED) >= 6
+    assert np.count_nonzero(ref["restart"]) >= 1
     assert np.max(np.abs(from_q8(out["x"]) - ref["x"])) <= X_TOL
     assert np.max(np.abs(from_q4(out["r"]) / ref["r"] - 1)) <= REL_TOL
     assert np.max(np.abs(from_q4(out["p"]) / ref["p"] - 1)) <= REL_TOL
 
 
-def _noise_step_run(seed: int, n: int = 4000, k: int = 2000) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+N_RUN, K_STEP = 4000, 2000  # the x10 noise step: run length, step sample
+R_SEEDS = range(40)
+
+
+def _noise_step_run(seed: int, n: int = N_RUN, k: int = K_STEP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Truth (random walk with the filter's Q), measurements, and the noise itself: R = R0 up to sample
+    k, 10 R0 from k on."""
     q, r0 = DEFAULT.q * 1e-6, DEFAULT.r_init * 1e-6
     rng = np.random.default_rng(seed)
     truth = 9.81 + np.cumsum(rng.normal(0.0, np.sqrt(q), n))
-    z = truth + rng.normal(0.0, 1.0, n) * np.where(np.arange(n) < k, np.sqrt(r0), np.sqrt(10 * r0))
-    return truth, z, fw(DEFAULT).run(to_q8(z))["r"], 10 * r0
+    v = rng.normal(0.0, 1.0, n) * np.where(np.arange(n) < k, np.sqrt(r0), np.sqrt(10 * r0))
+    return truth, truth + v, v
+
+
+def _r_errors(p: Params, seed: int) -> tuple[np.ndarray, float]:
+    """|R-hat / R_true - 1| at every sample from +200 to +600 after the step, R_true the variance the
+    noise actually had since the step; and R-hat / (10 R0) at +200."""
+    _, z, v = _noise_step_run(seed)
+    r = from_q4(fw(p).run(to_q8(z))["r"])
+    realised = np.cumsum(v[K_STEP:] ** 2) / np.arange(1, N_RUN - K_STEP + 1)  # over samples k .. k+j
+    j = np.arange(200, 601)
+    return np.abs(r[K_STEP + j] / realised[j] - 1), r[K_STEP + 200] / (10 * DEFAULT.r_init * 1e-6)
 
 
 @pytest.mark.timeout(120)
 def test_estimated_r_follows_a_x10_noise_step() -> None:
-    """R steps x10 at k: 200 samples later R-hat is within 20 % of the truth. A single sample of a
-    Sage-Husa estimate with b = 0.97 carries ~17 % (1 sigma) of estimator noise by itself, so the check
-    is on R-hat averaged over the next 200 samples, for 18 of 20 seeds, and on the median at +200."""
-    k = 2000
-    at, window = [], []
-    for seed in range(20):
-        _, _, r, truth_r = _noise_step_run(seed, k=k)
-        rr = from_q4(r) / truth_r
-        at.append(rr[k + 200])
-        window.append(rr[k + 200 : k + 400].mean())
-    assert abs(np.median(at) - 1) < 0.2, at
-    assert sum(abs(w - 1) < 0.2 for w in window) >= 18, window
+    """R steps x10 at k: from 200 samples after it to 600, at every sample and for each of 40 seeds,
+    R-hat is within 20 % of the true R.
+
+    Reading (docs/paper-notes.md, "Kalman criteria readings"): the true R is the variance the noise
+    actually had since the step, mean(v^2) over samples k .. k+j. Against the nominal 10 R0 the
+    criterion is impossible for any estimator at every seed, even at +200 alone: the sample variance of
+    201 Gaussian samples is outside +-20 % of its expectation with probability 4.4 % (chi^2, 201 degrees
+    of freedom), so one of 20 seeds is off with probability 60 %, one of 40 with 84 %; here the noise of
+    seed 2 is 25 % above nominal over those samples and that of seed 39 23 % below (seeds 2, 3 and 39
+    leave +-20 % somewhere in +200 .. +600), and an estimate within 20 % of nominal there would misread
+    the data. Measured worst case over the 40 seeds: 12 % (with the former b = 0.97 window: 75 %, and
+    every seed fails, so the bound does test the change detector and the long window). Against the
+    nominal value the estimate is checked for bias: the median of R-hat / 10 R0 at +200 over the
+    seeds is within 5 % of 1 (measured -3.4 %)."""
+    nominal = []
+    for seed in R_SEEDS:
+        err, at200 = _r_errors(DEFAULT, seed)
+        assert err.max() < 0.2, (seed, int(np.argmax(err)) + 200, float(err.max()))
+        nominal.append(at200)
+    assert abs(np.median(nominal) - 1) < 0.05, nominal
+    # the criterion separates: a Sage-Husa window of 33 (b = 0.97) is too noisy for it at every seed
+    assert all(_r_errors(Params(forgetting=9700), seed)[0].max() >= 0.2 for seed in range(5))
+
+
+def _fixed_r_rmse(z: np.ndarray, truth: np.ndarray, q: float, r_fixed: np.ndarray) -> np.ndarray:
+    """RMSE of plain Kalman filters (the textbook predict/update of filterpy's KalmanFilter, tested
+    equal above) with each fixed R, run side by side."""
+    x = np.full(len(r_fixed), z[0])
+    p = r_fixed.copy()
+    sq = np.zeros(len(r_fixed))
+    for zz, tt in zip(z[1:], truth[1:], strict=True):
+        p = p + q
+        k = p / (p + r_fixed)
+        x = x + k * (zz - x)
+        p = (1 - k) * p
+        sq += (x - tt) ** 2
+    return np.sqrt(sq / (len(z) - 1))
 
 
 @pytest.mark.timeout(120)
-@pytest.mark.parametrize("seed", range(5))
-def test_adaptive_rmse_beats_the_best_fixed_r(seed: int) -> None:
-    truth, z, _, _ = _noise_step_run(seed)
+def test_adaptive_rmse_beats_the_best_fixed_r() -> None:
+    """Over the x10 noise-step run, for each of 20 seeds, the adaptive filter's RMSE is below that of
+    the best of 25 fixed-R filters (R0/3 .. 30 R0), the best chosen with hindsight per seed."""
     q, r0 = DEFAULT.q * 1e-6, DEFAULT.r_init * 1e-6
-    x = from_q8(fw(DEFAULT).run(to_q8(z))["x"])
-    rmse = np.sqrt(np.mean((x - truth)[1:] ** 2))
-    best = np.inf
-    for r_fixed in np.geomspace(r0 / 3, 30 * r0, 25):
-        kf = plain_kf(q, r_fixed, float(z[0]), r_fixed)
-        xs = [z[0]]
-        for zz in z[1:]:
-            kf.predict()
-            kf.update(np.array([[zz]]))
-            xs.append(kf.x[0, 0])
-        best = min(best, float(np.sqrt(np.mean((np.array(xs) - truth)[1:] ** 2))))
-    assert rmse < best, (rmse, best)
+    for seed in range(20):
+        truth, z, _ = _noise_step_run(seed)
+        x = from_q8(fw(DEFAULT).run(to_q8(z))["x"])
+        rmse = np.sqrt(np.mean((x - truth)[1:] ** 2))
+        best = float(_fixed_r_rmse(z, truth, q, np.geomspace(r0 / 3, 30 * r0, 25)).min())
+        assert rmse < best, (seed, rmse, best)
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize("seed", range(10))
+@pytest.mark.parametrize("seed", range(20))
 def test_a_10_sigma_spike_moves_the_estimate_less_than_10_percent(seed: int) -> None:
     q, r = DEFAULT.q * 1e-6, DEFAULT.r_init * 1e-6
     _, z = random_walk(400, q, r, 100 + seed)
@@ -142,13 +180,18 @@ def _step_samples(seed: int, p: Params) -> tuple[int, np.ndarray]:
 
 @pytest.mark.timeout(60)
 def test_a_genuine_5_sigma_step_is_followed_within_10_samples() -> None:
-    """Over 20 seeds: at least 18 within 10 samples, all within 15 (the stragglers are runs where the
-    Sage-Husa estimate happened to sit at ~2x the true R, so the normal gain is small and no run of
-    large innovations forms), and the release is what does it in most."""
+    """For each of 20 seeds within 10 samples (measured: at most 7). A 5-sigma step of R is ~4 sigma of
+    S, right at the gate: about half its samples are outliers, and the gate lets go at the run's
+    third sample (gate_release = 2). The former stragglers (18 of 20 within 10) were runs where the
+    b = 0.97 estimate of R sat at ~2x the truth; the 1000-sample window holds it within a few %."""
     results = [_step_samples(seed, DEFAULT) for seed in range(20)]
     samples = [n for n, _ in results]
-    assert sum(n <= 10 for n in samples) >= 18 and max(samples) <= 15, samples
-    assert sum(RELEASED in o for _, o in results) >= 12
+    assert max(samples) <= 10, samples
+    # the gate did hold step samples back, and its release let the step through
+    assert sum(REJECTED in o for _, o in results) >= 10
+    assert sum(RELEASED in o for _, o in results) >= 10
+    held = [_step_samples(seed, Params(release=255))[0] for seed in range(20)]
+    assert np.median(held) > np.median(samples), (held, samples)
     # without the gate and its release the same filter follows the step only at its normal gain
     slow = [_step_samples(seed, Params(gate=False))[0] for seed in range(20)]
     assert np.median(slow) > np.median(samples)
