@@ -26,3 +26,19 @@ def test_tracking_quick_reports_table4_and_the_robot_really_followed(tmp_path: P
     commands = (session / "commands.jsonl").read_text().splitlines()
     assert sum('"servoL"' in c for c in commands) > 500
     assert (out / "tracking_error.png").stat().st_size > 10_000
+
+
+def test_fixture_orientation_quick_holds_phi_within_theta_and_the_angular_speed_law(tmp_path: Path) -> None:
+    """Paper 1 Fig. 8 on the world's ground truth (the robot's own record against the true nasal axis)."""
+    from raess.scenarios.fixture_orientation import PHI_TOLERANCE_DEG, SPEED_TOLERANCE_RAD_S
+
+    out = run_scenario("fixture-orientation", tmp_path / "report", quick=True,
+                       session_root=str(tmp_path / "sessions"), robot_host="127.0.0.82")  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    theta_k2 = s["theta_deg"] * s["k2"]
+    assert s["max_phi_deg"] > s["theta_deg"] * s["k1"], s  # the scope really turned into the buffer layer
+    assert s["max_phi_deg"] <= theta_k2 + PHI_TOLERANCE_DEG, s  # ... and no further than the outer layer
+    assert s["samples_beyond_k1_outward"] > 50, s
+    assert s["max_omega_excess_rad_s"] <= SPEED_TOLERANCE_RAD_S, s  # the speed law holds the rotation back
+    assert s["commanded_max_excess_rad_s"] <= 1e-9, s  # the command itself never above the allowed speed
+    assert (out / "orientation.png").stat().st_size > 10_000

@@ -84,6 +84,14 @@ class InstrumentEstimate:
         dt = max(0.0, t - self.t)
         return p + v * dt + a * dt * dt / 2
 
+    def velocity(self, t: float | None = None) -> np.ndarray:
+        """The velocity estimate (mm/s) at time t (extrapolated with the estimated acceleration)."""
+        x = self.kf.x[:, 0]
+        v, a = x[1::3], x[2::3]
+        if t is None or self.t is None:
+            return v.copy()
+        return v + a * max(0.0, t - self.t)
+
     @property
     def ready(self) -> bool:
         return self._initialised

@@ -14,7 +14,7 @@ import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -28,6 +28,7 @@ from raess.geometry import rotvec_to_matrix
 from raess.host_clock import host_uptime_ms
 from raess.instrument_estimate import InstrumentEstimate
 from raess.session import Session
+from raess.tracking.orientation import angular_allowed, angular_velocity, constrain_angular
 
 
 class TargetPolicy(Protocol):
@@ -40,6 +41,15 @@ class TargetPolicy(Protocol):
     def velocity(self, error_mm: np.ndarray, allowed_mm_s: float) -> np.ndarray:
         """Approach velocity (mm/s) for a position error, never above ``allowed_mm_s``."""
         ...
+
+
+@runtime_checkable
+class FeedForwardPolicy(Protocol):
+    """A policy that also takes the instrument's velocity (feed-forward, :mod:`raess.tracking.feed_forward`)
+    and is told when following (re-)engages."""
+
+    def set_instrument_velocity(self, velocity_mm_s: np.ndarray | None) -> None: ...
+    def reset(self) -> None: ...
 
 
 class RobotPort(Protocol):
@@ -94,8 +104,13 @@ class ControlLoop:
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
+    _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
+    _last_mode: Mode | None = None
     _ref_mm: np.ndarray | None = None  # the commanded reference the servo follows (integrated velocity)
+    _ref_rot: np.ndarray | None = None  # the commanded orientation (integrated angular velocity), when commanded
+    orientation_tau_s: float = 0.1  # the exponential law on the axis angle (raess.tracking.orientation)
     max_ref_lead_mm: float = 5.0  # the reference may lead the measured tip by this much, no more
+    max_ref_lead_rad: float = 0.1  # ... and the commanded axis the measured one by this angle
     _commands: Any = None
     frame_hooks: list[Callable[[Received], None]] = field(default_factory=list)
 
@@ -125,6 +140,7 @@ class ControlLoop:
             world = self.registration @ pose
             self._instrument_rot = world[:3, :3]
             self.estimate.add_position(frame.rx_time, world[:3, 3])
+            self._tracker_frame = frame.frame
 
     def _heartbeat(self, now: float) -> None:
         if now >= self._next_hb:
@@ -185,18 +201,32 @@ class ControlLoop:
         moving = mode in (Mode.FOLLOW, Mode.CLEANING)
         if not moving or self._ref_mm is None or np.linalg.norm(self._ref_mm - tip) > self.max_ref_lead_mm:
             self._ref_mm = tip.copy()  # (re)engage from where the robot is, never from a stale reference
+            self._ref_rot = None
         ref = self._ref_mm
         state = EndoscopeState(tip, axis, robot.tcp_speed[:3] * 1000.0)
+        desired_axis = self._desired_axis() if moving else None
+        if desired_axis is None:
+            self._ref_rot = None
+        elif self._ref_rot is None or _angle(self._ref_rot[:, 2], axis) > self.max_ref_lead_rad:
+            self._ref_rot = rotvec_to_matrix(robot.tcp_pose[3:])  # (re)engage from the robot's orientation
+        ref_axis = axis if self._ref_rot is None else self._ref_rot[:, 2]
         # the servo follows the commanded reference with a lag (lookahead): the robot will be where the
         # reference is, so the fixtures judge both and the more restrictive wins (measured: judging the tip
         # alone let the robot run ~v * lookahead past k_2)
-        ref_state = EndoscopeState(ref, axis, state.velocity_mm_s)
+        ref_state = EndoscopeState(ref, ref_axis, state.velocity_mm_s)
         ev_tip, ev = self.fixtures.evaluate(state), self.fixtures.evaluate(ref_state)
         if ev_tip.limit.speed_mm_s < ev.limit.speed_mm_s:
             ev = ev_tip
         self.limit, self.limits, self.endoscope = ev.limit, ev.limits, state
         target = None
         instrument = self.estimate.position(now) if self.estimate.ready else None
+        feed = self.policy if isinstance(self.policy, FeedForwardPolicy) else None
+        if feed is not None:
+            if mode is Mode.FOLLOW and self._last_mode is not Mode.FOLLOW:
+                feed.reset()  # following (re-)engaged: a new hover point, no stale velocity
+            feed.set_instrument_velocity(self.estimate.velocity(now) if instrument is not None else None)
+        self._last_mode = mode
+        v = np.zeros(3)  # hover unless the policy or the cleaning gives a motion (dead zone, first cycle)
         if mode is Mode.FOLLOW and instrument is not None:
             target = self.policy.target(instrument, self._instrument_rot[:, 2], tip)
             if target is not None:
@@ -215,6 +245,13 @@ class ControlLoop:
             self._ref_mm = ref + v * self.period
             pose = robot.tcp_pose.copy()
             pose[:3] = self._ref_mm / 1000.0
+            orient: dict[str, Any] = {}
+            if self._ref_rot is not None and desired_axis is not None:
+                w, w_allowed = self._angular(desired_axis, ref_axis, state, ref_state, ev.limit.speed_mm_s)
+                self._ref_rot = rotvec_to_matrix(w * self.period) @ self._ref_rot
+                pose[3:] = matrix_to_rotvec(self._ref_rot)
+                orient = {"w_rad_s": w.round(5).tolist(), "allowed_rad_s": round(w_allowed, 6),
+                          "axis": np.round(self._ref_rot[:, 2], 6).tolist()}  # fmt: skip
             self.robot.servo_l(
                 pose, self.period, self.cfg["robot"]["servo_lookahead_s"], self.cfg["robot"]["servo_gain"]
             )
@@ -222,8 +259,10 @@ class ControlLoop:
             self._record({"cmd": "servoL", "pose": pose.round(6).tolist(), "v_mm_s": v.round(3).tolist(),
                           "allowed": ev.limit.speed_mm_s, "by": ev.limit.source, "layer": ev.limit.layer,
                           "tip": tip.round(3).tolist(),
+                          "frame": self._tracker_frame,
                           "target": None if target is None else np.round(target, 3).tolist(),
-                          "instrument": None if instrument is None else np.round(instrument, 3).tolist()})  # fmt: skip
+                          "instrument": None if instrument is None else np.round(instrument, 3).tolist(),
+                          **orient})  # fmt: skip
         elif not self._holding:
             self.robot.hold()
             self._holding = True
@@ -234,6 +273,24 @@ class ControlLoop:
         if compute > self.period:
             self.stats.deadline_misses += 1
             self._record({"event": "deadline_miss", "compute_s": compute})
+
+    def _desired_axis(self) -> np.ndarray | None:
+        """The axis the policy wants (paper 1 Fig. 8), if it commands orientation at all."""
+        get = getattr(self.policy, "target_axis", None)
+        return None if get is None else get()
+
+    def _angular(
+        self, desired: np.ndarray, ref_axis: np.ndarray, state: EndoscopeState, ref_state: EndoscopeState,
+        allowed_mm_s: float,
+    ) -> tuple[np.ndarray, float]:  # fmt: skip
+        """Angular velocity towards ``desired``: the exponential law, at most the allowed speed made angular
+        (V / L), beyond k_2 only rotation that reduces the violated ratios (judged at the reference and the
+        measured axis, as the tip)."""
+        allowed = angular_allowed(allowed_mm_s, float(self.cfg["endoscope"]["length_mm"]))
+        w = angular_velocity(ref_axis, desired, self.period, allowed, self.orientation_tau_s)
+        hyperboloid = next((f for f in self.fixtures.fixtures if getattr(f, "name", "") == "hyperboloid"), None)
+        w = constrain_angular(hyperboloid, state, constrain_angular(hyperboloid, ref_state, w, allowed), allowed)
+        return w, allowed
 
     def _scope_axis(self, robot: RobotState) -> np.ndarray:
         return rotvec_to_matrix(robot.tcp_pose[3:]) @ np.array([0.0, 0.0, 1.0])
@@ -262,3 +319,13 @@ class ControlLoop:
     def close(self) -> None:
         if self._commands is not None:
             self._commands.close()
+
+
+def _angle(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0)))
+
+
+def matrix_to_rotvec(rot: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(rot).as_rotvec()

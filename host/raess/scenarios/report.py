@@ -10,6 +10,7 @@ and the paths of instrument and scope tip.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 from pathlib import Path
@@ -93,7 +94,38 @@ def table4(errs: np.ndarray) -> dict[str, dict[str, float]]:
     return out
 
 
+def run_validity(session: Path) -> dict[str, Any]:
+    """Did the run measure what it claims? A stop during the run (a HOST_LOST on a starved machine, a force
+    stop) or no servo command at all makes its numbers meaningless: the report says so instead of
+    presenting them as results (the host's own command record, ``commands.jsonl``)."""
+    path = session / "commands.jsonl"
+    stops: list[str] = []
+    servo = 0
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if '"servoL"' in line:
+                servo += 1
+            elif '"STOPPED"' in line:
+                with contextlib.suppress(json.JSONDecodeError):
+                    stops.append(str(json.loads(line).get("reason", "")))
+    problems = [f"stopped during the run: {r}" for r in stops] + ([] if servo else ["no servoL command was sent"])
+    return {"valid": not problems, "problems": problems, "servo_commands": servo}
+
+
 def make_report(session: Path, out: Path) -> dict[str, Any]:
+    """The scenario's own report, with :func:`run_validity` added to its ``summary.json``."""
+    summary = _make_report(session, out)
+    if isinstance(summary, dict) and "validity" not in summary:
+        summary["validity"] = run_validity(session)
+        (out / "summary.json").write_text(json.dumps(summary, indent=1))
+        if not summary["validity"]["valid"]:
+            readme = out / "README.md"
+            note = "**Not a valid run**: " + "; ".join(summary["validity"]["problems"]) + "\n\n"
+            readme.write_text(note + (readme.read_text() if readme.exists() else ""))
+    return summary
+
+
+def _make_report(session: Path, out: Path) -> dict[str, Any]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -106,6 +138,14 @@ def make_report(session: Path, out: Path) -> dict[str, Any]:
         from raess.scenarios.fixture_position import make_fixture_position_report
 
         return make_fixture_position_report(session, out)
+    if scenario.get("name") == "planned-path":  # issue 7: planned-path execution
+        from raess.scenarios.planned_path import make_planned_path_report
+
+        return make_planned_path_report(session, out)
+    if scenario.get("name") == "fixture-orientation":
+        from raess.scenarios.fixture_orientation import make_fixture_orientation_report
+
+        return make_fixture_orientation_report(session, out)
     if scenario.get("name") == "registration":
         from raess.scenarios.registration import make_registration_report
 

@@ -25,9 +25,7 @@ from raess.procedures.registration import register_tracker
 from raess.procedures.service import Service
 from raess.runner import WorldHandle
 from raess.session import Session
-from raess.tracking.dead_zone import BandPassGate
 from raess.tracking.policy import FollowPolicy
-from raess.tracking.target import strategy_from_config
 
 
 @dataclass(frozen=True)
@@ -37,15 +35,25 @@ class Scenario:
     follow_s: float
     follow_quick_s: float
     description: str
+    # paper 1 Fig. 10 / Table 4 is "a tracking experiment without the virtual fixtures constraints": there the
+    # hyperboloid is left out (the force layer stays: it is a safety layer, not a virtual fixture)
+    hyperboloid: bool = True
 
 
 SCENARIOS = {
     "fixture-position": Scenario("fixture-position", "idle", 14.0, 8.0, "paper 1 Fig. 9: speed across the buffer"),
+    "fixture-orientation": Scenario(
+        "fixture-orientation", "idle", 16.0, 11.0, "paper 1 Fig. 8: angular speed against the angle constraint"
+    ),
     "registration": Scenario("registration", "idle", 0.0, 0.0, "paper 1 Fig. 11: registration over placements"),
-    "tracking": Scenario("tracking", "wander", 30.0, 8.0, "paper 1 Fig. 10 / Table 4: free-space following"),
+    "tracking": Scenario(
+        "tracking", "wander", 30.0, 8.0, "paper 1 Fig. 10 / Table 4: free-space following", hyperboloid=False
+    ),
     "tracking-in-fixture": Scenario(
         "tracking-in-fixture", "explore", 21.0, 8.0, "paper 1 Fig. 12: following inside the hyperboloid"
     ),
+    # planned-path execution (issue 7; raess.scenarios.planned_path runs it, duration set by the path)
+    "planned-path": Scenario("planned-path", "idle", 0.0, 0.0, "paper 2 C->D: a planned path executed"),
 }
 
 
@@ -60,7 +68,9 @@ def make_roms(directory: Path, tools: list[str]) -> list[str]:
     return out
 
 
-def prepare_host(cfg, endpoints: dict, session: Session, ctl, quick: bool, log=print) -> HostRuntime:
+def prepare_host(
+    cfg, endpoints: dict, session: Session, ctl, quick: bool, log=print, hyperboloid: bool = True
+) -> HostRuntime:
     """What a host does before it follows: clear the power-on stop, register (hand-eye), fit the nostril.
 
     ``ctl`` is the world's control socket (the simulated surgeon traces the rim); with real devices the
@@ -72,7 +82,7 @@ def prepare_host(cfg, endpoints: dict, session: Session, ctl, quick: bool, log=p
     session.event("scheduling", text=try_realtime())
     devices = Devices.open(cfg, endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
     try:
-        return _prepare(cfg, devices, session, ctl, quick, log)
+        return _prepare(cfg, devices, session, ctl, quick, log, hyperboloid)
     except BaseException:
         for f in (devices.tracker.stop, devices.robot.close, devices.link.close):
             with contextlib.suppress(Exception):
@@ -81,7 +91,13 @@ def prepare_host(cfg, endpoints: dict, session: Session, ctl, quick: bool, log=p
 
 
 def _prepare(
-    cfg: Config, devices: Devices, session: Session, ctl: Any, quick: bool, log: Callable[[str], None]
+    cfg: Config,
+    devices: Devices,
+    session: Session,
+    ctl: Any,
+    quick: bool,
+    log: Callable[[str], None],
+    hyperboloid: bool = True,
 ) -> HostRuntime:
     svc = Service(devices.link, devices.robot, devices.tracker)
     log("clearing the firmware's power-on stop")
@@ -103,9 +119,11 @@ def _prepare(
         session.event("nostril", centre_mm=circle.center_mm.tolist(), radius_mm=circle.radius_mm,
                       normal=circle.normal.tolist(), rms_mm=circle.rms_mm)  # fmt: skip
         fixtures: FixtureSet = build_fixtures(cfg, circle)
+        if not hyperboloid:
+            fixtures = FixtureSet([f for f in fixtures.fixtures if getattr(f, "name", "") != "hyperboloid"])
+        session.event("fixtures", names=[getattr(f, "name", type(f).__name__) for f in fixtures.fixtures])
         period = 1 / 125 if cfg["robot"]["controller"].startswith("3") else 1 / 500
-        policy = FollowPolicy(strategy_from_config(cfg["tracking"]), BandPassGate.from_config(cfg["tracking"]),
-                              period, circle.center_mm, circle.normal)  # fmt: skip
+        policy = FollowPolicy.from_config(cfg, period, circle.center_mm, circle.normal)
         return HostRuntime(cfg, devices, session, registration=reg.robot_from_tracker, fixtures=fixtures,
                            policy=policy, nasal_axis=circle.normal)  # fmt: skip
 
@@ -133,6 +151,10 @@ def run_scenario(
         from raess.scenarios.registration import run_registration
 
         return run_registration(report_dir, quick, session_root)
+    if name == "planned-path":  # issue 7: planned-path execution
+        from raess.scenarios.planned_path import run_planned_path
+
+        return run_planned_path(report_dir, quick, session_root, robot_host)
     sc = SCENARIOS[name]
     cfg = load_config()
     session = Session.create(session_root)
@@ -142,7 +164,13 @@ def run_scenario(
     runtime = None
     try:
         runtime = prepare_host(
-            cfg, world.endpoints, session, ctl, quick, log=lambda m: print(f"[{name}] {m}", flush=True)
+            cfg,
+            world.endpoints,
+            session,
+            ctl,
+            quick,
+            log=lambda m: print(f"[{name}] {m}", flush=True),
+            hyperboloid=sc.hyperboloid,
         )
         if name == "fixture-position":
             from raess.scenarios.fixture_position import probe_policy
@@ -150,6 +178,12 @@ def run_scenario(
             nostril = next(e for e in _session_events(session) if e.get("kind") == "nostril")
             runtime.loop.policy = probe_policy(np.array(nostril["centre_mm"]), np.array(nostril["normal"]),
                                                runtime.loop.period, cfg["fixture"]["v0_mm_s"])  # fmt: skip
+        if name == "fixture-orientation":
+            from raess.scenarios.fixture_orientation import orientation_probe
+
+            nostril = next(e for e in _session_events(session) if e.get("kind") == "nostril")
+            runtime.loop.policy = orientation_probe(np.array(nostril["centre_mm"]), np.array(nostril["normal"]),
+                                                    runtime.loop.period, cfg)  # fmt: skip
         duration = sc.follow_quick_s if quick else sc.follow_s
         print(f"[{name}] following for {duration:.0f} s ({sc.description})", flush=True)
         ctl.call("scenario", name=sc.hand)

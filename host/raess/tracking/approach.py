@@ -8,6 +8,11 @@ Our law, per control period dt (docs/paper-notes.md):
   towards the target -- exponential convergence with time constant tau, never overshooting;
 * saturated at ``min(v_max, allowed)``, the allowed speed being the fixtures' (so the commanded speed never
   exceeds what the fixtures allow).
+
+With a feed-forward velocity (the target's own velocity, from the fused instrument estimate:
+:mod:`raess.tracking.feed_forward`) the command is ``v_ff + e (1 - exp(-dt/tau)) / dt``: the exponential
+piece then only removes the remaining error instead of chasing a moving target (a first-order law lags a
+target moving at v by v * tau). The sum is saturated as a whole at ``min(v_max, allowed)``.
 """
 
 from __future__ import annotations
@@ -48,12 +53,30 @@ def approach_speed(distance_mm: float, dt_s: float, allowed_mm_s: float, law: Ap
 
 
 def approach_velocity(
-    error_mm: np.ndarray, dt_s: float, allowed_mm_s: float, law: ApproachLaw | None = None
+    error_mm: np.ndarray,
+    dt_s: float,
+    allowed_mm_s: float,
+    law: ApproachLaw | None = None,
+    feedforward_mm_s: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Commanded velocity (mm/s) towards the target; ``error_mm`` = target - current."""
+    """Commanded velocity (mm/s) towards the target; ``error_mm`` = target - current.
+
+    ``feedforward_mm_s``: the target's velocity, added to the exponential piece; the sum never exceeds
+    ``min(v_max, allowed)``."""
+    law = law or ApproachLaw()
     e = np.asarray(error_mm, float).reshape(-1)
     if e.shape != (3,) or not np.all(np.isfinite(e)):
         raise ValueError(f"approach law: error must be a finite 3-vector, got {np.asarray(error_mm).tolist()}")
     d = float(np.linalg.norm(e))
-    s = approach_speed(d, dt_s, allowed_mm_s, law or ApproachLaw())
-    return e * (s / d) if s > 0 else np.zeros(3)
+    if feedforward_mm_s is None:
+        s = approach_speed(d, dt_s, allowed_mm_s, law)
+        return e * (s / d) if s > 0 else np.zeros(3)
+    ff = np.asarray(feedforward_mm_s, float).reshape(-1)
+    if ff.shape != (3,) or not np.all(np.isfinite(ff)):
+        raise ValueError(f"approach law: feed-forward must be a finite 3-vector, got {ff.tolist()}")
+    approach_speed(0.0, dt_s, allowed_mm_s, law)  # the same checks of dt and the allowed speed
+    cap = min(law.v_max_mm_s, allowed_mm_s)
+    fb = e * (-math.expm1(-dt_s / law.time_constant_s) / dt_s) if d > law.tolerance_mm else np.zeros(3)
+    v = ff + fb
+    speed = float(np.linalg.norm(v))
+    return v * (cap / speed) if speed > cap else v

@@ -220,3 +220,18 @@ def test_a_lagging_robot_is_not_driven_past_the_fixture(rig) -> None:
     assert loop.mode is Mode.FOLLOW
     # at most one servo step (20 mm/s x 8 ms) past the wall: the fixtures judge the position before the step
     assert robot.tcp[0] * 1000 <= wall_x + 20.0 * loop.period + 1e-6, robot.tcp[0] * 1000 - wall_x
+
+
+class HoverPolicy(Policy):
+    def target(self, instrument_mm, axis, tip_mm):
+        return None  # the dead zone: hover
+
+
+def test_a_hovering_policy_holds_the_tip_while_following(rig) -> None:
+    """A policy that returns no target (dead zone, its first cycle) keeps the tip where it is."""
+    loop, fw, robot, _, clock = rig
+    loop.policy = HoverPolicy()
+    run(loop, fw, clock, 20)
+    assert loop.mode is Mode.FOLLOW and robot.servo
+    for a, b in zip(robot.servo, robot.servo[1:], strict=False):
+        assert np.allclose(a[:3], b[:3])
