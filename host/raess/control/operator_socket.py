@@ -11,7 +11,11 @@ each answered by one ``{"reply": ..., "ok": bool}`` line (possibly after the fir
 * ``set_param`` {name, value} — a firmware parameter (authenticated ConfigCmd), validated against the
   configuration schema first; the firmware's CmdAck (OK or the nack reason) is the reply
 * ``strategy`` {d_ie_mm, theta_ie_deg} — the tracking strategy (paper 1 Table 3)
-* ``load_path`` {file} — a planned path (answered "not available" until planned-path execution lands)
+* ``load_path`` {file, registration?} — a planned path (``raess plan``'s path.json): checked, registered
+  (CT -> robot: the session's fiducial registration, an explicit transform file, or the plan's own
+  ``T_robot_ct``) and installed with the CT fixture; refused with the reason otherwise (nothing moves).
+  Answered once installed; the left pedal then executes it (:mod:`raess.control.path_loading`)
+* ``unload_path`` — back to following the instrument
 
 Commands are queued and executed by the control loop between cycles, never concurrently with it.
 """

@@ -18,6 +18,7 @@ from raess.bus import Link, Received, open_bus
 from raess.config import Config, firmware_parameters
 from raess.control.loop import ControlLoop, TargetPolicy
 from raess.control.operator_socket import OperatorSocket, Request
+from raess.control.path_loading import PathExecution
 from raess.devices.robot import RobotClient, describe_safety
 from raess.devices.tracker import TrackerClient
 from raess.fixtures import FixtureSet
@@ -90,6 +91,7 @@ class HostRuntime:
         self._acks: list[PendingAck] = []
         self._events: list[dict[str, Any]] = []
         self._next_status = 0.0
+        self.paths = PathExecution(self)  # planned-path execution (load_path / unload_path)
         self.event("host", "host started")
 
     # ---- events and frames -----------------------------------------------------------------------
@@ -163,8 +165,9 @@ class HostRuntime:
                 else:
                     reply({"ok": False, "reply": "this tracking policy has no strategies"})
             elif name == "load_path":
-                # planned-path execution (paper 2's C->D stage) is the console issue's remaining part
-                reply({"ok": False, "reply": "planned-path execution is not available in this version"})
+                self.paths.request(c, reply)  # answered when checked and installed (raess.control.path_loading)
+            elif name == "unload_path":
+                self.paths.unload(reply)
             else:
                 reply({"ok": False, "reply": f"unknown command {name!r}"})
         except (KeyError, ValueError, TypeError) as exc:
@@ -233,6 +236,7 @@ class HostRuntime:
                 "gyro": [float(gyr.signals[k]) for k in ("Gx", "Gy", "Gz")] if gyr else [0.0] * 3,
             },
             "strategy": getattr(loop.policy, "strategy_dict", lambda: {})(),
+            "path": self.paths.status(),
             "stats": {
                 "cycles": loop.stats.cycles,
                 "deadline_misses": loop.stats.deadline_misses,
@@ -252,6 +256,7 @@ class HostRuntime:
     def after_cycle(self) -> None:
         for req in self.operator.pending():
             self.handle(req)
+        self.paths.poll()
         now = time.monotonic()
         for p in [p for p in self._acks if now > p.deadline]:
             self._acks.remove(p)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from raess_sim.simio import Inputs
+from raess_sim.world.hand import HandTrajectory, Tremor, Waypoint
 from raess_sim.world.imu import ImuModel
 from raess_sim.world.pedals import BouncingSwitch
 from raess_sim.world.phantom import NasalPhantom
@@ -106,6 +107,20 @@ class World:
             self._hand_t0 = self.t
         self.event("scenario", name=name)
 
+    def point_at(self, mm: list[float] | None, seconds: float = 0.6) -> None:
+        """The simulated surgeon puts the tracked instrument's tip on a world point (e.g. a CT fiducial) and
+        holds it there, with a light tremor; None: back to the idle hand (issue 7, CT registration)."""
+        with self._lock:
+            if mm is None:
+                self.hand = SCENARIOS["idle"](self.scene.nostril_mm, self.scene.nasal_axis, self.options.seed)
+            else:
+                here = tuple(float(v) for v in self.instrument_mm)
+                goal = tuple(float(v) for v in np.asarray(mm, float).reshape(3))
+                self.hand = HandTrajectory([Waypoint(0.0, here), Waypoint(float(seconds), goal)],
+                                           Tremor(0.1, seed=self.options.seed))  # fmt: skip
+            self._hand_t0 = self.t
+        self.event("point", mm=mm)
+
     # ---- the step ------------------------------------------------------------------------------------
     def step(self, t: float, tcp_pose_m: np.ndarray, dt: float = 0.001, robot_t: float = float("nan")) -> Inputs:
         """Advance to time t (s) with the robot at ``tcp_pose_m``; returns the firmware's input image.
@@ -138,9 +153,9 @@ class World:
                 )
             return inputs
 
-    def set_permit(self, permit: bool) -> None:
+    def set_permit(self, permit: bool, why: str = "") -> None:
         if permit != self.permit:
-            self.event("permit", value=permit)
+            self.event("permit", value=permit, **({"why": why} if why and not permit else {}))
         self.permit = permit
 
     # ---- the tracker's view --------------------------------------------------------------------------
