@@ -12,6 +12,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from raess.bench_loop import bench_loop, bench_tracking_error
+
 
 def _per_call(fn: Callable[[], object], min_time: float = 0.3) -> float:
     """Seconds per call (best of 5 runs of at least ``min_time``)."""
@@ -170,6 +172,8 @@ BENCHES: dict[str, Callable[[], list[str]]] = {
     "codec": bench_codec,
     "config-rtt": bench_config_rtt,
     "rtde": bench_rtde,
+    "loop": bench_loop,  # issue 5 "Budgets" (raess.bench_loop)
+    "tracking-error": bench_tracking_error,
 }
 
 

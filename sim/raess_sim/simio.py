@@ -161,10 +161,21 @@ class SimIoServer:
 
     def permit(self, *, lockstep: bool = False) -> bool:
         """Fail-safe run permit (sim-io.md): connected, D7 high, and recent (free-running) or answered."""
+        return self.permit_reason(lockstep=lockstep) == "ok"
+
+    def permit_reason(self, *, lockstep: bool = False) -> str:
+        """``"ok"``, or why there is no permit (recorded by the world, so a stop can be traced)."""
         out = self.last_outputs
-        if self._conn is None or out is None or not out.run_permit:
-            return False
-        return lockstep or (self.clock() - out.rx_time) <= self.permit_timeout_s
+        if self._conn is None:
+            return "no firmware connection"
+        if out is None:
+            return "no outputs yet"
+        if not out.run_permit:
+            return "D7 low"
+        age = self.clock() - out.rx_time
+        if not lockstep and age > self.permit_timeout_s:
+            return f"outputs stale ({age * 1000:.0f} ms)"
+        return "ok"
 
     def close(self) -> None:
         self._drop()

@@ -122,6 +122,7 @@ class WorldProcess:
         else:
             self.tracker = PtyTransport(ndi, self.run_dir / "ndi.pty").start()
             tracker_ep = {"model": "vicra", "pty": self.tracker.slave_name, "link": str(self.run_dir / "ndi.pty")}
+        tracker_ep["frame0_monotonic"] = ndi.start_time + ndi.time_of_frame(0)  # frame N: + N / frame_rate_hz
         self._started.append(self.tracker)
         self.simio = SimIoServer(
             socket_path(self.run_dir / "sim-io.sock"), permit_timeout_s=cfg["sim_io"]["permit_timeout_ms"] / 1000
@@ -164,6 +165,7 @@ class WorldProcess:
             "force": lambda r: w.set_extra_force(r.get("newtons")),
             "occlude": lambda r: w.occlude(r["tool"], float(r["seconds"])),
             "scenario": lambda r: w.set_scenario(r["name"]),
+            "point": lambda r: w.point_at(r.get("mm"), float(r.get("seconds", 0.6))),
             "estop": lambda r: self.ur5.trigger_emergency_stop(),
             "protective_stop": lambda r: self.ur5.trigger_protective_stop("world control"),
             "shutdown": lambda r: self.stop(),
@@ -189,8 +191,9 @@ class WorldProcess:
                     self.simio.poll()
                 except Exception as exc:
                     self.world.event("sim_io_error", error=str(exc))
-                permit = self.simio.permit(lockstep=self.wc.lockstep)
-                self.world.set_permit(permit)
+                why = self.simio.permit_reason(lockstep=self.wc.lockstep)
+                permit = why == "ok"
+                self.world.set_permit(permit, why)
                 self.ur5.set_safeguard_permit(permit)
                 if self.fw and not self.fw.alive and not getattr(self, "_fw_dead", False):
                     self._fw_dead = True

@@ -1,0 +1,246 @@
+"""Mode logic on the simulated robot's own record (issue 5, "Tests", last bullet; paper 1 Fig. 6 and Fig. 10).
+
+One simulated OR for the module: the world (UR5 over RTDE, NDI tracker, pedals, tissue, IMU), the native
+firmware, and the host in its own process (``modes_host.py``: the real host -- clears the power-on stop,
+registers, fits the nostril, then runs the control loop with its operator socket -- set up as for paper 1's
+Fig. 10 tracking experiment, without the hyperboloid, so that the mode logic is what limits the robot). The
+test plays the surgeon through the world's control socket (pedals, hand motion, tissue force, marker
+occlusion) and the operator through the host's operator socket (stop, clear), and judges only the world's
+record (``robot/ur5_truth.csv``, ``robot/ur5_events.jsonl``, ``world.csv``, ``world_events.jsonl``), never
+what the host believes.
+
+Each test restarts the world's ``wander`` hand (a fixed seed: the same motion every run) with the left
+pedal held, so the timings below fall on the same parts of the hand's path every time. The allowances
+are built from ``config/raess.toml`` (:class:`world_record.Allowances`).
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from raess.config import Config, load_config
+from raess.console.link import send_command
+from raess.control.operator_socket import OperatorClient
+from raess.runner import WorldHandle
+from raess_sim.world.control import ControlClient
+from world_record import AT_REST_MM_S, SAFEGUARD_BIT, SLOW_TOLERANCE, Allowances, WorldRecord
+
+HERE = Path(__file__).resolve().parent
+ROBOT_HOST = "127.0.0.70"
+MOVING_MM_S = 2.0  # "following": the TCP reached at least this speed in the window
+HOST_READY_S = 150.0  # registration + nostril fit on a loaded 2-core machine
+
+
+@dataclass
+class OperatingRoom:
+    run_dir: Path
+    ctl: ControlClient
+    operator: str
+    cfg: Config
+    allow: Allowances
+
+    def world_t(self) -> float:
+        return float(self.ctl.call("status")["t"])
+
+    def record(self) -> WorldRecord:
+        return WorldRecord(self.run_dir, self.cfg["endoscope"]["length_mm"])
+
+    def firmware_reason(self) -> str:
+        client = OperatorClient(self.operator, timeout=5.0)
+        try:
+            client.call("subscribe")
+            return str(client.next_status()["firmware"]["reason"])
+        finally:
+            client.close()
+
+    def clear_stops(self, timeout: float = 15.0) -> None:
+        """The operator clears any latched stop (force removed first); waits for the permit and a normal robot."""
+        self.ctl.call("force", newtons=None)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            st = self.ctl.call("status")
+            if st["permit"] and st["safety_status_bits"] == 1:
+                return
+            if not st["permit"]:
+                send_command(self.operator, "clear_stop", reason=self.firmware_reason())
+            time.sleep(0.3)
+        raise AssertionError(f"the stop could not be cleared: {self.ctl.call('status')}")
+
+    def start_following(self) -> None:
+        """A clean start: no stop, no force, pedal up; then the wander hand from its start, pedal held."""
+        self.clear_stops()
+        self.ctl.call("pedal", which="left", pressed=False)
+        time.sleep(0.3)
+        self.ctl.call("scenario", name="wander")
+        self.ctl.call("pedal", which="left", pressed=True)
+
+    def last(self, rec: WorldRecord, kind: str, **match: object) -> float:
+        ev = [e for e in rec.world_events if e.get("kind") == kind and all(e.get(k) == v for k, v in match.items())]
+        assert ev, f"no world event {kind} {match}"
+        return float(ev[-1]["t"])
+
+
+def _bring_up(session: Path) -> tuple[WorldHandle, subprocess.Popen, str | None]:
+    """World, then host; returns them and the operator socket, or None for it when the host did not come up."""
+    session.mkdir(parents=True)
+    world = WorldHandle(session / "world", extra=["--host", ROBOT_HOST])
+    with open(session / "host.log", "w") as log:
+        host = subprocess.Popen(
+            [sys.executable, str(HERE / "modes_host.py"), str(session / "world" / "endpoints.json"), str(session)],
+            stdout=log, stderr=subprocess.STDOUT,
+        )  # fmt: skip
+    deadline = time.monotonic() + HOST_READY_S
+    while "ready:" not in (session / "host.log").read_text():
+        if host.poll() is not None or time.monotonic() > deadline:
+            return world, host, None
+        time.sleep(0.2)
+    return world, host, json.loads((session / "host_endpoints.json").read_text())["operator_socket"]
+
+
+def _stop(world: WorldHandle, host: subprocess.Popen) -> None:
+    if host.poll() is None:
+        host.send_signal(signal.SIGTERM)
+        try:
+            host.wait(20)
+        except subprocess.TimeoutExpired:
+            host.kill()
+            host.wait()
+    world.stop()
+
+
+@pytest.fixture(scope="module")
+def orr(tmp_path_factory: pytest.TempPathFactory) -> Iterator[OperatingRoom]:
+    """The OR, brought up once more on a fresh world if the host's preparation failed (on a shared, loaded
+    machine a stalled process is a correct HOST_LOST / safeguard stop during registration; not under test)."""
+    cfg = load_config()
+    root = tmp_path_factory.mktemp("modes")
+    for attempt in (1, 2):
+        session = root / f"session-{attempt}"
+        world, host, operator = _bring_up(session)
+        if operator is not None:
+            break
+        _stop(world, host)
+        if attempt == 2:
+            pytest.fail(f"the host did not come up:\n{(session / 'host.log').read_text()[-3000:]}")
+    assert operator is not None
+    ctl = ControlClient(world.endpoints["control"])
+    try:
+        yield OperatingRoom(session / "world", ctl, operator, cfg, Allowances.from_config(cfg))
+    finally:
+        ctl.close()
+        _stop(world, host)
+
+
+@pytest.mark.timeout(40, func_only=True)
+def test_left_pedal_released_while_following_the_tcp_comes_to_rest(orr: OperatingRoom) -> None:
+    """Paper 1 Fig. 10: the left pedal is a dead-man; released, the robot hovers (at rest) within the allowance."""
+    orr.start_following()
+    time.sleep(3.6)  # the hand moves at ~16 mm/s from 3 s on
+    orr.ctl.call("pedal", which="left", pressed=False)
+    time.sleep(1.8)
+    rec = orr.record()
+    release = orr.last(rec, "pedal", which="left", pressed=False)
+    assert rec.max_speed(release - 1.0, release) > MOVING_MM_S, "the robot was not following before the release"
+    rest = rec.max_speed(release + orr.allow.pedal_s, release + 1.6)
+    assert rest < AT_REST_MM_S, (
+        f"TCP at {rest:.2f} mm/s between {orr.allow.pedal_s * 1000:.0f} ms and 1.6 s after the pedal was released"
+    )
+
+
+@pytest.mark.timeout(40, func_only=True)
+def test_tracker_loss_holds_and_following_resumes_only_when_visible_with_the_pedal_held(orr: OperatingRoom) -> None:
+    """Instrument marker hidden -> hold (at rest); visible again with the pedal held -> follows again; visible
+    again with the pedal released -> stays at rest until the pedal is held."""
+    orr.start_following()
+    time.sleep(3.3)
+    orr.ctl.call("occlude", tool="instrument", seconds=1.2)  # while the hand moves fast
+    time.sleep(1.2 + 1.5)
+    orr.ctl.call("occlude", tool="instrument", seconds=1.0)
+    time.sleep(0.3)
+    orr.ctl.call("pedal", which="left", pressed=False)  # released while hidden
+    time.sleep(0.7 + 0.8)  # visible again for 0.8 s, pedal up
+    orr.ctl.call("pedal", which="left", pressed=True)
+    time.sleep(1.6)
+    rec = orr.record()
+    hidden1, hidden2 = (float(e["t"]) for e in rec.events("occlude")[-2:])
+    press2 = orr.last(rec, "pedal", which="left", pressed=True)
+    a = orr.allow.tracker_s
+    assert rec.max_speed(hidden1 - 1.0, hidden1) > MOVING_MM_S, "the robot was not following before the occlusion"
+    v = rec.max_speed(hidden1 + a, hidden1 + 1.2)
+    assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s while the instrument was hidden (from {a * 1000:.0f} ms)"
+    v = rec.max_speed(hidden1 + 1.2, hidden1 + 2.7)
+    assert v > MOVING_MM_S, f"following did not resume when the instrument was visible again ({v:.2f} mm/s)"
+    v = rec.max_speed(hidden2 + a, press2)
+    assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s: it moved with the instrument visible but the pedal up"
+    v = rec.max_speed(press2, press2 + 1.5)
+    assert v > MOVING_MM_S, f"following did not resume when the pedal was held again ({v:.2f} mm/s)"
+
+
+@pytest.mark.timeout(40, func_only=True)
+def test_force_in_the_slow_zone_limits_the_tcp_to_v_s(orr: OperatingRoom) -> None:
+    """Paper 1 Algorithm 1: eps_L <= f < eps_H -> v = V_S (tissue profile); the robot still follows, slowly."""
+    al = orr.allow
+    orr.start_following()
+    time.sleep(3.5)  # the hand moves at ~16 mm/s
+    orr.ctl.call("force", newtons=[0.0, 0.0, (al.eps_low_n + al.eps_high_n) / 2])
+    time.sleep(2.2)
+    orr.ctl.call("force", newtons=None)
+    time.sleep(0.2)
+    rec = orr.record()
+    on = next(e["t"] for e in reversed(rec.events("extra_force")) if e["newtons"] is not None)
+    assert rec.max_speed(on - 0.5, on) > 2 * al.v_slow_mm_s, "the robot was not following faster than V_S before"
+    v = rec.max_speed(on + al.slow_s, on + 2.0)
+    assert v <= al.v_slow_mm_s * SLOW_TOLERANCE, (
+        f"TCP at {v:.2f} mm/s in the slow zone (V_S = {al.v_slow_mm_s} mm/s, from {al.slow_s * 1000:.0f} ms)"
+    )
+    assert v > 0.5 * al.v_slow_mm_s, f"the robot stopped instead of following at V_S ({v:.2f} mm/s)"
+
+
+@pytest.mark.timeout(40, func_only=True)
+@pytest.mark.parametrize("cause", ["force_high", "stop_request"])
+def test_firmware_stop_safeguard_stops_the_ur5_and_it_stays_stopped(orr: OperatingRoom, cause: str) -> None:
+    """Force >= eps_H, or an operator StopRequest: the firmware drops its run permit, the UR5 safeguard-stops
+    through it, and nothing clears the stop by itself (architecture note: no layer clears a stop) -- not
+    when the force is gone, not with the pedal still held and the host running."""
+    al = orr.allow
+    orr.start_following()
+    time.sleep(3.5)
+    t_cmd = orr.world_t()
+    if cause == "force_high":
+        orr.ctl.call("force", newtons=[0.0, 0.0, 1.5 * al.eps_high_n])
+        t_cmd = orr.last(orr.record(), "extra_force")  # the world's own time of the force step
+        bound = al.permit_s
+    else:
+        assert send_command(orr.operator, "stop")["ok"]
+        bound = al.permit_s + al.margin_s  # through the host's operator socket and loop first
+    time.sleep(1.0)
+    orr.ctl.call("force", newtons=None)  # the cause is gone ...
+    time.sleep(2.0)  # ... the pedal is still held and the host runs: the stop must hold
+    t_end = orr.world_t()
+    rec = orr.record()
+    off = [e for e in rec.events("permit", after=t_cmd) if e["value"] is False]
+    assert off, "the world never saw the run permit drop"
+    assert off[0]["t"] - t_cmd <= bound, f"permit dropped {(off[0]['t'] - t_cmd) * 1000:.0f} ms after the {cause}"
+    assert not [e for e in rec.events("permit", after=off[0]["t"]) if e["value"] is True and e["t"] <= t_end], (
+        "the permit came back by itself"
+    )
+    # the world samples the controller's clock at 200 Hz: allow one record period and a controller cycle
+    r_cmd, r_end = rec.robot_time(t_cmd) - 0.005 - al.cycle_s, rec.robot_time(t_end)
+    stops = [e for e in rec.robot_events if e["event"] == "safeguard_stop" and e["t"] >= r_cmd]
+    assert stops and stops[0]["detail"] == "permit low", f"no safeguard stop through the permit: {rec.robot_events}"
+    r_stop = float(stops[0]["t"])
+    released = [t for t in rec.robot_event_times("safeguard_released") if r_stop < t <= r_end]
+    assert not released, f"the UR5's safeguard stop was released at controller time {released}"
+    after = (rec.robot_t >= r_stop + 2 * al.cycle_s) & (rec.robot_t <= r_end)
+    assert after.any() and all(rec.safety_bits[after] & SAFEGUARD_BIT), "safeguard bit not held until the end"
+    at_rest = (rec.robot_t >= r_stop + rec.safeguard_stop_time() + 2 * al.cycle_s) & (rec.robot_t <= r_end)
+    v = float(rec.speed_mm_s(at_rest).max())
+    assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s during the safeguard stop"
