@@ -46,6 +46,9 @@ BAUD, BITRATE = CFG["bus"]["serial_baud"], CFG["bus"]["can_bitrate"]
 HOST_CLOCK_OFFSET_MS = 123_456
 IMU_PERIOD_MS = 1000 // int(CFG["firmware"]["imu_rate_hz"])
 
+# the firmware acts on a command APP_MAC_VERDICT_MS = 40 ms after its auth frame (firmware/src/app.h)
+COMMAND_TICKS = 50
+
 
 def _need(ok: bool, why: str) -> None:
     if not ok:
@@ -275,13 +278,14 @@ class World:
         data, _ = self.link.send_command(name, **signals)
         self.host_sent = True
         seen = len(self.frames)
-        for _ in range(10):
+        # a fixed number of ticks whenever the ack comes, so both targets run the same timeline
+        for _ in range(COMMAND_TICKS):
             self.step()
             self.read(0.01)
-            for r in self.frames[seen:]:
-                if r.name == "CmdAck" and r.signals["AckedId"] == data.arbitration_id:
-                    return r
-        raise AssertionError(f"no CmdAck for {name} within 10 ticks")
+        for r in self.frames[seen:]:
+            if r.name == "CmdAck" and r.signals["AckedId"] == data.arbitration_id:
+                return r
+        raise AssertionError(f"no CmdAck for {name} within {COMMAND_TICKS} ticks")
 
 
 def run_scenario(binary: Path, tmp_path: Path) -> tuple[World, int]:

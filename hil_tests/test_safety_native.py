@@ -27,6 +27,9 @@ FULL_SCALE_N = float(CFG["firmware"]["force"]["adc_full_scale_n"])
 PROFILE = CFG.profile(CFG.default_profile_index)
 HOST_CLOCK_OFFSET_MS = 123_456  # the host's uptime is not the firmware's: only its rate matters
 
+# the firmware acts on a command APP_MAC_VERDICT_MS = 40 ms after its auth frame (firmware/src/app.h)
+COMMAND_TICKS = 50
+
 
 def counts_for(force_n: float) -> int:
     """ADC counts of one axis for ``force_n`` (512 = 0 N, full scale +-adc_full_scale_n)."""
@@ -80,13 +83,13 @@ class World:
     def command(self, name: str, **signals: object) -> Received:
         data, _ = self.link.send_command(name, **signals)
         counter = data.data[1] & 0x0F
-        for _ in range(10):
+        for _ in range(COMMAND_TICKS):
             self.step()
             for r in self.read():
                 if r.name == "CmdAck" and r.signals["AckedId"] == data.arbitration_id:
                     assert r.signals["AckedCounter"] == counter
                     return r
-        raise AssertionError(f"no CmdAck for {name} within 10 ticks")
+        raise AssertionError(f"no CmdAck for {name} within {COMMAND_TICKS} ticks")
 
     def latest(self, name: str) -> Received:
         self.read()

@@ -40,5 +40,6 @@ def test_fixture_orientation_quick_holds_phi_within_theta_and_the_angular_speed_
     assert s["max_phi_deg"] <= theta_k2 + PHI_TOLERANCE_DEG, s  # ... and no further than the outer layer
     assert s["samples_beyond_k1_outward"] > 50, s
     assert s["max_omega_excess_rad_s"] <= SPEED_TOLERANCE_RAD_S, s  # the speed law holds the rotation back
-    assert s["commanded_max_excess_rad_s"] <= 1e-9, s  # the command itself never above the allowed speed
+    # the command itself never above the allowed speed (the record rounds w to 1e-5 rad/s)
+    assert s["commanded_max_excess_rad_s"] <= 1e-5, s
     assert (out / "orientation.png").stat().st_size > 10_000

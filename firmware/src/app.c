@@ -507,25 +507,30 @@ static void on_auth(const hal_frame_t *f)
     g_pending.fresh = secoc_freshness(&g_sec, auth.freshness_low, &g_pending.newer);
     g_pending.mac = auth.mac;
     g_pending.verifying = 2;
+    g_pending.rx_ms = hal_millis(); /* the verdict is due APP_MAC_VERDICT_MS after the auth frame */
     secoc_job_start(&g_mac_job, g_key, g_pending.id, g_pending.data, g_pending.fresh);
 }
 
 /* Half a SipRound of the pending command's MAC in each tick that filters at most one IMU axis (see
- * imu_filter: phases 1 and 3 carry two) and did not receive the auth frame; the verdict once all are
- * done. */
+ * imu_filter: phases 1 and 3 carry two) and did not receive the auth frame; the verdict at
+ * APP_MAC_VERDICT_MS after the auth frame, once all are done: a fixed time on every target, however
+ * its ticks ran. */
 static void mac_tick(uint32_t now)
 {
     if (g_pending.verifying == 2u) {
         g_pending.verifying = 1; /* this tick parsed the frames: start in the next */
         return;
     }
-    if (!g_pending.verifying || ((g_imu_phase == 1u || g_imu_phase == 3u) && !due(now, g_next_imu_ms))) {
+    if (!g_pending.verifying) {
         return;
     }
-    hal_mark(HAL_MARK_MAC);
-    const uint8_t done = secoc_job_run(&g_mac_job, 1);
-    hal_mark(HAL_MARK_TICK);
-    if (!done) {
+    uint8_t done = g_mac_job.round >= SECOC_JOB_STEPS;
+    if (!done && !((g_imu_phase == 1u || g_imu_phase == 3u) && !due(now, g_next_imu_ms))) {
+        hal_mark(HAL_MARK_MAC);
+        done = secoc_job_run(&g_mac_job, 1);
+        hal_mark(HAL_MARK_TICK);
+    }
+    if (!done || (uint32_t)(now - g_pending.rx_ms) < APP_MAC_VERDICT_MS) {
         return;
     }
     g_pending.verifying = 0;

@@ -26,7 +26,9 @@
 
 /* A command's MAC (16 half SipRounds, ~2.5 ticks of the AVR in all) is computed half a round per tick,
  * in the three ticks of five that filter at most one IMU axis: the force guard must run in every tick
- * (measured in `make bench`, avr). A command is verified within about 30 ms. */
+ * (measured in `make bench`, avr). The verdict is due this long after the auth frame, on every target
+ * (the AVR's ticks may run late; a native and an AVR build in lockstep give the same frames). */
+#define APP_MAC_VERDICT_MS 40u
 
 /* FwStatus.FaultFlags bits (DBC comment). */
 #define APP_FAULT_IMU (1u << 0)

@@ -61,11 +61,13 @@ static uint8_t send_authed(uint16_t id, uint8_t d[8])
     return c;
 }
 
-/* Enough ticks for a command's MAC (half a SipRound in 3 ticks of 5) and its verdict. */
+/* Enough ticks for a command's MAC (half a SipRound in 3 ticks of 5) and its verdict, which is due
+ * APP_MAC_VERDICT_MS after the auth frame: the clock advances 1 ms a tick. */
 static void settle(void)
 {
-    for (unsigned k = 0; k < 40u; k++) { /* 16 half SipRounds in the ticks that allow them */
+    for (unsigned k = 0; k <= APP_MAC_VERDICT_MS + 5u; k++) {
         loop();
+        fake_set_millis(hal_millis() + 1u);
     }
 }
 
@@ -307,7 +309,7 @@ static uint8_t send_clear(uint8_t reason)
     (void)raess_stop_clear_req_pack(d, &c, 8);
     (void)send_authed(RAESS_STOP_CLEAR_REQ_FRAME_ID, d);
     fake_tx_clear();
-    for (int k = 0; k < 40; k++) { /* the MAC takes up to ~30 ticks */
+    for (unsigned k = 0; k <= APP_MAC_VERDICT_MS + 5u; k++) { /* the verdict is due 40 ms after the auth */
         tick();
     }
     struct raess_cmd_ack_t ack;

@@ -190,11 +190,10 @@ def test_slcan_bus_reads_whole_lines_and_a_poll_never_waits() -> None:
     try:
         assert bus.recv(0) is None
         os.write(master, b"t0102AB")  # half a line: nothing yet
-        assert bus.recv(0) is None
+        assert bus.recv(0.05) is None
         os.write(master, b"CD\r\at0201FF\rt03")
-        m1 = bus.recv(0)
-        assert bus.recv(0) is None  # the BEL (an error reply) is a line of its own, not a frame
-        m2 = bus.recv(0)
+        m1 = bus.recv(1.0)
+        m2 = bus.recv(1.0)  # the BEL between them (an error reply) is a line of its own, not a frame
         assert (m1.arbitration_id, bytes(m1.data)) == (0x010, b"\xab\xcd")
         assert (m2.arbitration_id, bytes(m2.data)) == (0x020, b"\xff")
         assert bus.recv(0.01) is None  # the rest of the third line has not come

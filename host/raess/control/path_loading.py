@@ -27,6 +27,7 @@ import numpy as np
 from raess.control.modes import Mode
 from raess.control.path_follow import PathFollower
 from raess.procedures.planned_path import PathLoadError, PreparedPath, approach_clearance, prepare_path, read_plan
+from raess.realtime import normal_scheduling
 
 if TYPE_CHECKING:
     from raess.control.runtime import HostRuntime
@@ -88,6 +89,9 @@ class PathExecution:
         source = str(getattr(self.rt.cfg, "source", "")) or None
 
         def work(job: _Job) -> None:
+            # this thread and the child it spawns run on the normal scheduler: a CPU-bound child started
+            # under SCHED_FIFO stalled every real-time task (raess.realtime), the host loop with them
+            normal_scheduling()
             try:
                 ctx = multiprocessing.get_context("spawn")
                 with ProcessPoolExecutor(1, mp_context=ctx, initializer=_normal_priority) as pool:

@@ -187,6 +187,10 @@ def run_scenario(
         duration = sc.follow_quick_s if quick else sc.follow_s
         print(f"[{name}] following for {duration:.0f} s ({sc.description})", flush=True)
         ctl.call("scenario", name=sc.hand)
+        # the hand moves to where its trajectory starts before the surgeon steps on the pedal: engaging
+        # while the instrument jumps puts the hover point behind a jump above eps_DH, and the robot rightly
+        # holds there (seen as a flaky 40 mm error in the quick tracking run)
+        runtime.run(0.5)
         ctl.call("pedal", which="left", pressed=True)
         runtime.run(duration)
         ctl.call("pedal", which="left", pressed=False)

@@ -475,9 +475,16 @@ class URController:
         return st.RuntimeState.PLAYING if self.program_running else st.RuntimeState.STOPPED
 
     def tcp_pose(self) -> Vec:
-        """Actual TCP pose [x, y, z, rx, ry, rz] (what actual_TCP_pose reports)."""
+        """Actual TCP pose [x, y, z, rx, ry, rz] (what actual_TCP_pose reports).
+
+        The world asks at 1 kHz, the joints move at the servo rate: the forward kinematics is cached per
+        joint state (it was a third of the world loop's time)."""
         with self.lock:
-            return self.kin.fk(self.actual_q)
+            key = np.asarray(self.actual_q, float).tobytes()
+            if key != getattr(self, "_tcp_key", None):
+                self._tcp_pose = self.kin.fk(self.actual_q)
+                self._tcp_key = key
+            return np.array(self._tcp_pose, copy=True)
 
     def snapshot(self) -> dict[str, Any]:
         """All output values of this cycle, by RTDE name (registers as lists under short keys)."""

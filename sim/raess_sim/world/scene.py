@@ -64,6 +64,12 @@ class Scene:
         return transform(np.eye(3), self.nostril_mm + self.reference_offset_mm)
 
     def tcp_matrix(self, tcp_pose_m: np.ndarray) -> np.ndarray:
-        """UR pose [x, y, z (m), rx, ry, rz] -> 4x4 in mm."""
+        """UR pose [x, y, z (m), rx, ry, rz] -> 4x4 in mm (cached: the world asks at 1 kHz for a pose
+        that changes at the servo rate)."""
         p = np.asarray(tcp_pose_m, float)
-        return transform(rotvec_to_matrix(p[3:]), p[:3] * 1000.0)
+        key = p.tobytes()
+        cached = getattr(self, "_tcp_cache", None)
+        if cached is None or cached[0] != key:
+            cached = (key, transform(rotvec_to_matrix(p[3:]), p[:3] * 1000.0))
+            self._tcp_cache = cached
+        return cached[1].copy()
