@@ -202,6 +202,9 @@ class Link:
 
     def _transmit(self, msg: can.Message) -> None:
         self.bus.send(msg)
+        self._record_sent(msg)
+
+    def _record_sent(self, msg: can.Message) -> None:
         if self.session:
             msg.is_rx = False
             self.session.record_frame(msg)
@@ -243,8 +246,12 @@ class Link:
                 "Mac": secoc.mac(key, msg_def.frame_id, bytes(data_msg.data), fresh),
             },
         )
-        self._transmit(data_msg)
-        self._transmit(auth_msg)
+        # both on the wire before either is recorded: the session log may sit on a slow filesystem (the
+        # vcan VM's 9p share took > 100 ms: the firmware timed the pair out)
+        self.bus.send(data_msg)
+        self.bus.send(auth_msg)
+        for m in (data_msg, auth_msg):
+            self._record_sent(m)
         return data_msg, auth_msg
 
     def _learn_floor(self, timeout: float) -> None:
