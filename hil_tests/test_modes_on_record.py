@@ -1,13 +1,13 @@
 """Mode logic on the simulated robot's own record (issue 5, "Tests", last bullet; paper 1 Fig. 6 and Fig. 10).
 
 One simulated OR for the module: the world (UR5 over RTDE, NDI tracker, pedals, tissue, IMU), the native
-firmware, and the host in its own process (``modes_host.py``: the real host -- clears the power-on stop,
-registers, fits the nostril, then runs the control loop with its operator socket -- set up as for paper 1's
-Fig. 10 tracking experiment, without the hyperboloid, so that the mode logic is what limits the robot). The
-test plays the surgeon through the world's control socket (pedals, hand motion, tissue force, marker
-occlusion) and the operator through the host's operator socket (stop, clear), and judges only the world's
-record (``robot/ur5_truth.csv``, ``robot/ur5_events.jsonl``, ``world.csv``, ``world_events.jsonl``), never
-what the host believes.
+firmware, and the host in its own process (``raess.host_process --no-hyperboloid``: the real host -- clears
+the power-on stop, registers, fits the nostril, then runs the control loop with its operator socket -- set
+up as for paper 1's Fig. 10 tracking experiment, without the hyperboloid, so that the mode logic is what
+limits the robot). The test plays the surgeon through the world's control socket (pedals, hand motion,
+tissue force, marker occlusion) and the operator through the host's operator socket (stop, clear), and
+judges only the world's record (``robot/ur5_truth.csv``, ``robot/ur5_events.jsonl``, ``world.csv``,
+``world_events.jsonl``), never what the host believes.
 
 Each test restarts the world's ``wander`` hand (a fixed seed: the same motion every run) with the left
 pedal held, so the timings below fall on the same parts of the hand's path every time. The allowances
@@ -94,7 +94,8 @@ def _bring_up(session: Path) -> tuple[WorldHandle, subprocess.Popen, str | None]
     world = WorldHandle(session / "world", extra=["--host", ROBOT_HOST])
     with open(session / "host.log", "w") as log:
         host = subprocess.Popen(
-            [sys.executable, str(HERE / "modes_host.py"), str(session / "world" / "endpoints.json"), str(session)],
+            [sys.executable, "-m", "raess.host_process", str(session / "world" / "endpoints.json"), str(session),
+             "--no-hyperboloid", "--hand", "none"],
             stdout=log, stderr=subprocess.STDOUT,
         )  # fmt: skip
     deadline = time.monotonic() + HOST_READY_S

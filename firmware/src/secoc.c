@@ -58,19 +58,6 @@ static void sip_half_round(word64_t v[4], uint8_t second)
     }
 }
 
-static void sip_round(word64_t v[4])
-{
-    sip_half_round(v, 0);
-    sip_half_round(v, 1);
-}
-
-static void sip_rounds(word64_t v[4], uint8_t n)
-{
-    while (n--) {
-        sip_round(v);
-    }
-}
-
 static void sip_init(word64_t v[4], const uint8_t key[SECOC_KEY_LEN])
 {
     for (uint8_t i = 0; i < 32; i++) {
@@ -91,22 +78,48 @@ static void sip_block(word64_t m, const uint8_t *msg, uint8_t len, uint8_t b)
     }
 }
 
-void siphash24(const uint8_t key[SECOC_KEY_LEN], const uint8_t *msg, uint8_t len, uint8_t out[8])
+/* Half-round h of SipHash-2-4 over a len-byte message, the one schedule of both siphash24 and the
+ * tick-sliced MAC: 4 per block (the block xored into v3 before its first, into v0 after its last), then
+ * 8 to finalise (0xFF into v2 before them). */
+static uint8_t sip_steps(uint8_t len)
 {
-    word64_t v[4];
-    word64_t m;
-    sip_init(v, key);
-    for (uint8_t b = 0; b <= len / 8u; b++) {
-        sip_block(m, msg, len, b);
-        xor64(v[3], m);
-        sip_rounds(v, 2);
-        xor64(v[0], m);
+    return (uint8_t)(4u * (len / 8u + 1u) + 8u);
+}
+
+static void sip_step(word64_t v[4], const uint8_t *msg, uint8_t len, uint8_t h)
+{
+    const uint8_t compress = (uint8_t)(4u * (len / 8u + 1u));
+    if (h <= compress && (h & 3u) == 0) {
+        word64_t m;
+        if (h) {
+            sip_block(m, msg, len, (uint8_t)((h >> 2) - 1u));
+            xor64(v[0], m);
+        }
+        if (h < compress) {
+            sip_block(m, msg, len, h >> 2);
+            xor64(v[3], m);
+        } else {
+            v[2][0] ^= 0xFFu;
+        }
     }
-    v[2][0] ^= 0xFFu;
-    sip_rounds(v, 4);
+    sip_half_round(v, h & 1u);
+}
+
+static void sip_final(word64_t v[4], uint8_t out[8])
+{
     for (uint8_t i = 0; i < 8; i++) {
         out[i] = (uint8_t)(v[0][i] ^ v[1][i] ^ v[2][i] ^ v[3][i]);
     }
+}
+
+void siphash24(const uint8_t key[SECOC_KEY_LEN], const uint8_t *msg, uint8_t len, uint8_t out[8])
+{
+    word64_t v[4];
+    sip_init(v, key);
+    for (uint8_t h = 0; h < sip_steps(len); h++) {
+        sip_step(v, msg, len, h);
+    }
+    sip_final(v, out);
 }
 
 static void put_le32(uint8_t *p, uint32_t v)
@@ -136,38 +149,23 @@ void secoc_job_start(secoc_job_t *j, const uint8_t key[SECOC_KEY_LEN], uint16_t 
     j->round = 0;
 }
 
-/* A 14-byte message is two blocks; in half-rounds: 0-3 compress block 0, 4-7 block 1, 8-15 finalise. */
+_Static_assert(SECOC_JOB_STEPS == 4u * (SECOC_MSG_LEN / 8u + 1u) + 8u, "SECOC_JOB_STEPS: sip_steps(14)");
+
 uint8_t secoc_job_run(secoc_job_t *j, uint8_t n)
 {
-    word64_t *v = j->v;
-    word64_t m;
     for (; n && j->round < SECOC_JOB_STEPS; n--) {
-        const uint8_t h = j->round;
-        if (h == 0 || h == 4) {
-            if (h == 4) {
-                sip_block(m, j->m, SECOC_MSG_LEN, 0);
-                xor64(v[0], m);
-            }
-            sip_block(m, j->m, SECOC_MSG_LEN, h >> 2);
-            xor64(v[3], m);
-        } else if (h == 8) {
-            sip_block(m, j->m, SECOC_MSG_LEN, 1);
-            xor64(v[0], m);
-            v[2][0] ^= 0xFFu;
-        }
-        sip_half_round(v, h & 1u);
-        j->round++;
+        sip_step(j->v, j->m, SECOC_MSG_LEN, j->round++);
     }
     return j->round >= SECOC_JOB_STEPS;
 }
 
 uint32_t secoc_job_mac(const secoc_job_t *j)
 {
-    uint8_t h[4];
-    for (uint8_t i = 0; i < 4; i++) {
-        h[i] = (uint8_t)(j->v[0][i] ^ j->v[1][i] ^ j->v[2][i] ^ j->v[3][i]);
-    }
-    return get_le32(h);
+    uint8_t h[8];
+    word64_t v[4];
+    memcpy(v, j->v, sizeof(v));
+    sip_final(v, h);
+    return get_le32(h); /* the low half of the 64-bit result */
 }
 
 uint32_t secoc_mac(const uint8_t key[SECOC_KEY_LEN], uint16_t data_id, const uint8_t payload[8],

@@ -16,7 +16,11 @@ from raess.config import load_config
 from raess.session import Session
 
 
-def main(endpoints_path: Path, session_dir: Path, quick: bool = True) -> int:
+def main(
+    endpoints_path: Path, session_dir: Path, quick: bool = True, hyperboloid: bool = True, hand: str | None = "wander"
+) -> int:
+    """``hyperboloid=False``: paper 1's Fig. 10 set-up ("without the virtual fixtures constraints"; the force
+    layer stays). ``hand``: the world's hand trajectory once ready (None: leave it to the caller)."""
     from raess_sim.world.control import ControlClient
 
     from raess.scenarios.runner import close_runtime, prepare_host
@@ -28,8 +32,11 @@ def main(endpoints_path: Path, session_dir: Path, quick: bool = True) -> int:
     stop = {"now": False}
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
-    runtime = prepare_host(cfg, endpoints, session, ctl, quick, log=lambda m: print(f"[host] {m}", flush=True))
-    ctl.call("scenario", name="wander")
+    runtime = prepare_host(
+        cfg, endpoints, session, ctl, quick, log=lambda m: print(f"[host] {m}", flush=True), hyperboloid=hyperboloid
+    )
+    if hand:
+        ctl.call("scenario", name=hand)
     print(f"[host] ready: {runtime.operator.path}", flush=True)
     try:
         runtime.run(None, should_stop=lambda: stop["now"])
@@ -40,5 +47,17 @@ def main(endpoints_path: Path, session_dir: Path, quick: bool = True) -> int:
     return 0
 
 
+def cli(argv: list[str] | None = None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m raess.host_process", description=__doc__.splitlines()[0])
+    ap.add_argument("endpoints", type=Path)
+    ap.add_argument("session_dir", type=Path)
+    ap.add_argument("--no-hyperboloid", action="store_true", help="without the virtual fixtures (paper 1 Fig. 10)")
+    ap.add_argument("--hand", default="wander", help="the world's hand trajectory once ready; 'none' leaves it")
+    a = ap.parse_args(argv)
+    return main(a.endpoints, a.session_dir, hyperboloid=not a.no_hyperboloid, hand=None if a.hand == "none" else a.hand)
+
+
 if __name__ == "__main__":
-    sys.exit(main(Path(sys.argv[1]), Path(sys.argv[2])))
+    sys.exit(cli())

@@ -69,15 +69,20 @@ def read_key(path: str | os.PathLike[str]) -> DeviceKey:
 def write_key(path: str | os.PathLike[str], *, development: bool = False) -> DeviceKey:
     """A new random key in a new file, readable by its owner only; never overwrites a key."""
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
     header = ["# raess device key: SipHash-2-4, 128 bit. Keep it secret: it authorises safety commands."]
     if development:
         header.append(f"# {DEV_MARKER}: generated for this build tree; never in a production build")
     text = "\n".join([*header, secrets.token_bytes(KEY_LEN).hex(), ""])
     try:
+        p.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise KeyFileError(f"{p}: cannot create the key file's folder: {exc.strerror or exc}") from None
+    try:
         fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:
         raise KeyFileError(f"{p}: exists; a key is never overwritten (remove it first if you mean to)") from None
+    except OSError as exc:
+        raise KeyFileError(f"{p}: cannot create the key file: {exc.strerror or exc}") from None
     with os.fdopen(fd, "w") as f:
         f.write(text)
     return read_key(p)

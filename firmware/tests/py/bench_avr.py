@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import struct
 import subprocess
 import sys
@@ -27,6 +28,8 @@ FLASH_MAX, RAM_MAX, SRAM = 16384, 1024, 2048  # budgets (firmware/Makefile) and 
 CPU_BUDGET_PCT = 50.0
 TICK_CYCLES = F_CPU // 1000
 TICKS = 2000
+# half SipRounds per MAC, from the firmware's own header
+SECOC_JOB_STEPS = int(re.search(r"#define SECOC_JOB_STEPS (\d+)u", (ROOT / "firmware/src/secoc.h").read_text())[1])
 
 
 def _imu_regs(tick: int) -> bytes:
@@ -104,8 +107,14 @@ def main() -> list[str]:
         _line("cycles per Kalman step (one axis), mean", per_step, "cycles", None),
         _line("IMU read (14 bytes I2C), mean wall", imu["wall"] / max(imu["n"], 1), "cycles", None),
         _line("IMU read, CPU awake part", imu["active"] / max(imu["n"], 1), "cycles", None),
-        _line("MAC check (SipHash-2-4, 14 bytes), mean", mac["active"] / max(mac["n"], 1), "cycles", TICK_CYCLES),
-        f"{'MAC checks measured':<40} {mac['n']:>10}",
+        _line("MAC, one tick's half SipRound, mean", mac["active"] / max(mac["n"], 1), "cycles", TICK_CYCLES),
+        _line(
+            "MAC, whole (SipHash-2-4 of 14 bytes)",
+            SECOC_JOB_STEPS * mac["active"] / max(mac["n"], 1),
+            "cycles",
+            TICK_CYCLES,
+        ),
+        f"{'MAC half rounds measured':<40} {mac['n']:>10}",
         _line("CPU: 1 kHz tick + 6 axes at 200 Hz", rep["loop_wall_pct"], "%", CPU_BUDGET_PCT, ".1f"),
         _line("CPU: of which Kalman (6 axes at 200 Hz)", 100 * flt["active"] / rep["cycles"], "%", None, ".1f"),
         _line("CPU: all awake time (incl. ISRs)", rep["cpu_busy_pct"], "%", None, ".1f"),

@@ -36,10 +36,9 @@ Reply = Callable[[dict[str, Any]], None]
 PREPARE_TIMEOUT_S = 300.0
 
 
-def _normal_priority() -> None:
-    """The preparing child must not compete with the real-time loop (spawn keeps the parent's SCHED_FIFO)."""
-    with contextlib.suppress(OSError, AttributeError):
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+def _lower_priority() -> None:
+    """The preparing child yields to everything interactive (its policy is already SCHED_OTHER: it inherits
+    it from the thread that starts it, see :func:`raess.realtime.normal_scheduling`)."""
     with contextlib.suppress(OSError):
         os.nice(10)
 
@@ -94,7 +93,7 @@ class PathExecution:
             normal_scheduling()
             try:
                 ctx = multiprocessing.get_context("spawn")
-                with ProcessPoolExecutor(1, mp_context=ctx, initializer=_normal_priority) as pool:
+                with ProcessPoolExecutor(1, mp_context=ctx, initializer=_lower_priority) as pool:
                     job.result = pool.submit(_prepare, file, source, T, reg_file).result(timeout=PREPARE_TIMEOUT_S)
             except PathLoadError as exc:
                 job.error = str(exc)

@@ -329,7 +329,6 @@ def make_planned_path_report(session: Path, out: Path) -> dict[str, Any]:
                      "stop_allowance_s": STOP_ALLOWANCE_S},
         "max_contact_force_n": x["force_max"],
         "load_path_replies": [{"case": r.get("case"), "ok": r.get("ok"), "reply": r.get("reply")} for r in replies],
-        "stops_cleared_before_execution": [e.get("reason") for e in events if e.get("kind") == "operator_cleared_stop"],
         "loop": {"cycles": stats.get("cycles"), "deadline_misses": stats.get("deadline_misses")},
     }  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
