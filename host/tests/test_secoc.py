@@ -31,7 +31,7 @@ def test_a_new_key_is_private_random_and_never_overwritten(tmp_path: Path) -> No
         secoc.write_key(tmp_path / "a.key")
     assert secoc.read_key(tmp_path / "a.key").key == a.key
     (tmp_path / "file").write_text("")
-    with pytest.raises(secoc.KeyFileError, match="cannot create the key file.s folder"):
+    with pytest.raises(secoc.KeyFileError, match="cannot create the key file's folder"):
         secoc.write_key(tmp_path / "file" / "b.key")  # a parent that is a file
 
 
