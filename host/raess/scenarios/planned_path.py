@@ -269,8 +269,13 @@ def executed_path(session: Path) -> dict[str, Any]:
     for (_a, b), (c, _d) in itertools.pairwise(wins):
         m = (t_r >= to_robot(b + STOP_ALLOWANCE_S)) & (t_r <= to_robot(c))
         if m.any():
+            # the record carries the robot's 0.1 mm repeatability noise on every sample: the motion is judged
+            # on a 0.2 s moving average (noise / 5), not on the distance between two noisy samples
             q = p_r[m]
-            still.append(float(np.linalg.norm(q - q[0], axis=1).max()))
+            w = max(1, min(len(q), round(0.2 / max(float(np.median(np.diff(t_r))), 1e-4))))
+            kernel = np.ones(w) / w
+            qs = np.column_stack([np.convolve(q[:, i], kernel, mode="valid") for i in range(3)])
+            still.append(float(np.linalg.norm(qs - qs[0], axis=1).max()))
     return {
         "t": t, "p": p, "plan_w": plan_w, "plan_ct": plan_ct, "on": on, "dist": dist, "arc": arc,
         "dist_host": dist_host, "clearance": clear, "radius": radius, "length": length, "windows": wins,
