@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 from raess import paths
+from raess.realtime import unprivileged_children
 
 FIRMWARE_PRIORITY = 30  # above the world (25) and the host loop (20): the safety layer runs first
 
@@ -69,7 +70,8 @@ class FirmwareProcess:
         if lockstep:
             cmd += ["--lockstep"]
         self.cmd = cmd
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        with unprivileged_children():  # its priority is set below, on purpose, not inherited
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         self.scheduling = self._realtime(FIRMWARE_PRIORITY)
         self.pty: str | None = None
         if pty:

@@ -9,13 +9,17 @@ Only periodic loops that sleep between cycles may run real-time. CPU-bound work 
 real-time tasks use 95 % of the CPU (kernel.sched_rt_runtime_us), Linux throttles *all* of them for the
 rest of the second, the firmware and the world loop included -- measured here as 40-110 ms stalls and
 HOST_LOST stops when a child process started from a real-time thread (it inherits SCHED_FIFO) imported
-numpy. :func:`normal_scheduling` gives such work back to the normal scheduler.
+numpy. :func:`normal_scheduling` gives such work back to the normal scheduler, and every child process is
+started under :func:`unprivileged_children` (measured before it: the tracker client's child imported numpy at
+the host's SCHED_FIFO 20 while the world loop ran at 25, both CPUs went real-time, and a SCHED_FIFO 99 probe
+stalled 121 ms -- the firmware dropped its run permit during registration).
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 
 
 def try_realtime(priority: int = 20) -> str:
@@ -34,3 +38,42 @@ def normal_scheduling() -> None:
     if hasattr(os, "sched_setscheduler"):
         with contextlib.suppress(OSError):
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+@contextlib.contextmanager
+def unprivileged_children() -> Iterator[None]:
+    """Start processes inside this block: they begin on SCHED_OTHER whatever the calling thread runs at
+    (a child inherits its parent thread's policy at fork; the thread gets its own policy back on exit)."""
+    if not hasattr(os, "sched_getscheduler"):
+        yield
+        return
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    except OSError:
+        yield
+        return
+    if policy == os.SCHED_OTHER:
+        yield
+        return
+    normal_scheduling()
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, policy, param)
+
+
+@contextlib.contextmanager
+def scheduling_restored() -> Iterator[None]:
+    """The calling thread's policy is back to what it was on exit: a scenario run from a test process must
+    not leave that process (and what it starts next) real-time."""
+    try:
+        saved = (os.sched_getscheduler(0), os.sched_getparam(0)) if hasattr(os, "sched_getscheduler") else None
+    except OSError:
+        saved = None
+    try:
+        yield
+    finally:
+        if saved is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, *saved)

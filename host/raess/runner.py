@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from raess.realtime import unprivileged_children
 from raess.session import Session
 
 
@@ -29,7 +30,8 @@ class WorldHandle:
         self.run_dir = run_dir
         cmd = [sys.executable, "-m", "raess", "sim", "all", "--run-dir", str(run_dir), *(extra or [])]
         self.log = open(run_dir.parent / "world.log", "w")  # noqa: SIM115
-        self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
+        with unprivileged_children():  # the world sets its own loop real-time; its start-up is batch work
+            self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT)
         ep = run_dir / "endpoints.json"
         deadline = time.monotonic() + timeout
         while not ep.exists():

@@ -185,10 +185,14 @@ class ControlLoop:
     def cycle(self) -> None:
         t_start = self.clock()
         robot = self.robot.read()
+        t_read = self.clock()
         self._drain_bus()
+        t_bus = self.clock()
         self._drain_tracker()
         now = self.clock()
         self._heartbeat(now)
+        t_hb = self.clock()
+        t_servo = 0.0
         sit = self.situation(robot, now)
         mode, reason = decide(sit)
         if mode is not Mode.CLEANING and self.cleaning is not None and not sit.cleaning_active:
@@ -252,9 +256,11 @@ class ControlLoop:
                 pose[3:] = matrix_to_rotvec(self._ref_rot)
                 orient = {"w_rad_s": w.round(5).tolist(), "allowed_rad_s": round(w_allowed, 6),
                           "axis": np.round(self._ref_rot[:, 2], 6).tolist()}  # fmt: skip
+            t_servo = self.clock()
             self.robot.servo_l(
                 pose, self.period, self.cfg["robot"]["servo_lookahead_s"], self.cfg["robot"]["servo_gain"]
             )
+            t_servo = self.clock() - t_servo
             self._holding = False
             self._record({"cmd": "servoL", "pose": pose.round(6).tolist(), "v_mm_s": v.round(3).tolist(),
                           "allowed": ev.limit.speed_mm_s, "by": ev.limit.source, "layer": ev.limit.layer,
@@ -264,15 +270,23 @@ class ControlLoop:
                           "instrument": None if instrument is None else np.round(instrument, 3).tolist(),
                           **orient})  # fmt: skip
         elif not self._holding:
+            t_servo = self.clock()
             self.robot.hold()
+            t_servo = self.clock() - t_servo
             self._holding = True
             self._record({"cmd": "hold", "reason": reason})
-        compute = self.clock() - t_start
+        t_end = self.clock()
+        compute = t_end - t_start
         self.stats.cycles += 1
         self.stats.compute_s.append(compute)
         if compute > self.period:
             self.stats.deadline_misses += 1
-            self._record({"event": "deadline_miss", "compute_s": compute})
+            # where the time went, so a stall can be traced to its part (robot read, bus, tracker, robot command)
+            phases = {"robot_read": t_read - t_start, "bus": t_bus - t_read, "tracker": now - t_bus,
+                      "heartbeat": t_hb - now, "robot_command": t_servo}  # fmt: skip
+            phases["decide_and_record"] = compute - sum(phases.values())
+            self._record({"event": "deadline_miss", "compute_s": compute,
+                          "phases_ms": {k: round(v * 1000, 2) for k, v in phases.items()}})  # fmt: skip
 
     def _desired_axis(self) -> np.ndarray | None:
         """The axis the policy wants (paper 1 Fig. 8), if it commands orientation at all."""

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from raess.freshness import SenderClock
+from raess.realtime import unprivileged_children
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,8 @@ class TrackerClient:
         self._proc = ctx.Process(
             target=_child, args=(child, self.config, self.tool_names, self.force_tx, self.poll_period_s), daemon=True
         )
-        self._proc.start()
+        with unprivileged_children():  # it imports numpy and ndicapi: never at the loop's real-time priority
+            self._proc.start()
         child.close()
         if not self._conn.poll(timeout):
             self.stop()

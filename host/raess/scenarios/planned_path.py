@@ -111,6 +111,7 @@ def run_planned_path(
     from raess.planning.synthetic_ct import FIDUCIALS_CT_MM, START_VOXEL, write_nasal_ct
     from raess.procedures.ct_registration import register_ct, registration_error
     from raess.procedures.service import Service
+    from raess.realtime import normal_scheduling
     from raess.runner import WorldHandle
     from raess.scenarios.runner import close_runtime, prepare_host
     from raess.session import Session
@@ -181,6 +182,7 @@ def run_planned_path(
         ctl.close()
         world.stop()
         session.close()
+    normal_scheduling()  # the report is batch work (raess.realtime); run_scenario restores the caller's policy
     out = report_dir or session.dir / "report"
     make_planned_path_report(session.dir, out)
     return out

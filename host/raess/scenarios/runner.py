@@ -144,7 +144,15 @@ def _session_events(session: Session) -> list[dict[str, Any]]:
 def run_scenario(
     name: str, report_dir: Path | None, quick: bool, session_root: str = "sessions", robot_host: str | None = None
 ) -> Path:
-    """Run scenario ``name``; ``robot_host``: a loopback address of its own (default: config robot.host)."""
+    """Run scenario ``name``; ``robot_host``: a loopback address of its own (default: config robot.host).
+    The host part runs real-time (:func:`prepare_host`); the caller gets its own scheduling back."""
+    from raess.realtime import scheduling_restored
+
+    with scheduling_restored():
+        return _run_scenario(name, report_dir, quick, session_root, robot_host)
+
+
+def _run_scenario(name: str, report_dir: Path | None, quick: bool, session_root: str, robot_host: str | None) -> Path:
     from raess_sim.world.control import ControlClient
 
     if name == "registration":
@@ -205,7 +213,10 @@ def run_scenario(
         ctl.close()
         world.stop()
         session.close()
+    from raess.realtime import normal_scheduling
     from raess.scenarios.report import make_report
+
+    normal_scheduling()  # the report is batch work (raess.realtime)
 
     out = report_dir or session.dir / "report"
     make_report(session.dir, out)

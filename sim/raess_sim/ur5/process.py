@@ -19,6 +19,8 @@ import time
 from multiprocessing.connection import Connection
 from typing import Any, Self
 
+from raess.realtime import unprivileged_children
+
 from raess_sim.ur5.sim import UR5Sim
 
 
@@ -90,7 +92,8 @@ class UR5SimProcess:
         ctx = mp.get_context("spawn")
         parent, child = ctx.Pipe()
         self._proc = ctx.Process(target=_child, args=(child, self.host, self.version, self.kwargs), daemon=True)
-        self._proc.start()
+        with unprivileged_children():  # the simulator's imports are batch work, whatever the caller runs at
+            self._proc.start()
         child.close()
         self._conn = parent
         if not parent.poll(timeout):
