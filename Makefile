@@ -49,7 +49,10 @@ fuzz: bootstrap
 
 ## end-to-end runs of the firmware binary against the simulators and the host
 hil: bootstrap firmware-native
-	$(PY) -m pytest hil_tests -m "not vcan"
+	RAESS_HIL_REPORT=reports/hil $(PY) -m pytest hil_tests -m "not vcan" --basetemp=build/hil-sessions \
+		-o tmp_path_retention_policy=failed \
+		|| { echo "make hil: failing tests keep their sessions in build/hil-sessions"; exit 1; }
+	@echo "make hil: fault catalogue in reports/hil/fault_catalogue.md"
 
 ## the loopback suite on real SocketCAN (vcan0): directly with AF_CAN, else inside one VM boot
 hil-vcan: bootstrap firmware-native

@@ -8,6 +8,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from catalogue import Catalogue
 from raess.bus import Link, open_bus
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
@@ -67,3 +68,13 @@ def fw_link(transport: str, tmp_path: Path) -> Iterator[tuple[FirmwareProcess, L
             session.close()
     finally:
         fw.stop()  # whatever failed above, never leave a firmware process behind
+
+
+@pytest.fixture(scope="session")
+def catalogue(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Catalogue]:
+    """Rows of the fault catalogue report, written when the session ends (hil_tests/catalogue.py)."""
+    cat = Catalogue()
+    yield cat
+    out = Path(os.environ.get("RAESS_HIL_REPORT") or tmp_path_factory.getbasetemp() / "fault-catalogue")
+    if (written := cat.write(out)) is not None:
+        print(f"\nfault catalogue: {written / 'fault_catalogue.md'}")

@@ -16,132 +16,26 @@ are built from ``config/raess.toml`` (:class:`world_record.Allowances`).
 
 from __future__ import annotations
 
-import json
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
-from raess.config import Config, load_config
+from catalogue import Catalogue
+from operating_room import MOVING_MM_S, OperatingRoom, operating_room
 from raess.console.link import send_command
-from raess.control.operator_socket import OperatorClient
-from raess.runner import WorldHandle
-from raess_sim.world.control import ControlClient
-from world_record import AT_REST_MM_S, SAFEGUARD_BIT, SLOW_TOLERANCE, Allowances, WorldRecord
+from world_record import AT_REST_MM_S, SAFEGUARD_BIT, SLOW_TOLERANCE, permit_drop_after, rest_after
 
-HERE = Path(__file__).resolve().parent
 ROBOT_HOST = "127.0.0.70"
-MOVING_MM_S = 2.0  # "following": the TCP reached at least this speed in the window
-HOST_READY_S = 150.0  # registration + nostril fit on a loaded 2-core machine
-
-
-@dataclass
-class OperatingRoom:
-    run_dir: Path
-    ctl: ControlClient
-    operator: str
-    cfg: Config
-    allow: Allowances
-
-    def world_t(self) -> float:
-        return float(self.ctl.call("status")["t"])
-
-    def record(self) -> WorldRecord:
-        return WorldRecord(self.run_dir, self.cfg["endoscope"]["length_mm"])
-
-    def firmware_reason(self) -> str:
-        client = OperatorClient(self.operator, timeout=5.0)
-        try:
-            client.call("subscribe")
-            return str(client.next_status()["firmware"]["reason"])
-        finally:
-            client.close()
-
-    def clear_stops(self, timeout: float = 15.0) -> None:
-        """The operator clears any latched stop (force removed first); waits for the permit and a normal robot."""
-        self.ctl.call("force", newtons=None)
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            st = self.ctl.call("status")
-            if st["permit"] and st["safety_status_bits"] == 1:
-                return
-            if not st["permit"]:
-                send_command(self.operator, "clear_stop", reason=self.firmware_reason())
-            time.sleep(0.3)
-        raise AssertionError(f"the stop could not be cleared: {self.ctl.call('status')}")
-
-    def start_following(self) -> None:
-        """A clean start: no stop, no force, pedal up; then the wander hand from its start, pedal held."""
-        self.clear_stops()
-        self.ctl.call("pedal", which="left", pressed=False)
-        time.sleep(0.3)
-        self.ctl.call("scenario", name="wander")
-        self.ctl.call("pedal", which="left", pressed=True)
-
-    def last(self, rec: WorldRecord, kind: str, **match: object) -> float:
-        ev = [e for e in rec.world_events if e.get("kind") == kind and all(e.get(k) == v for k, v in match.items())]
-        assert ev, f"no world event {kind} {match}"
-        return float(ev[-1]["t"])
-
-
-def _bring_up(session: Path) -> tuple[WorldHandle, subprocess.Popen, str | None]:
-    """World, then host; returns them and the operator socket, or None for it when the host did not come up."""
-    session.mkdir(parents=True)
-    world = WorldHandle(session / "world", extra=["--host", ROBOT_HOST])
-    with open(session / "host.log", "w") as log:
-        host = subprocess.Popen(
-            [sys.executable, "-m", "raess.host_process", str(session / "world" / "endpoints.json"), str(session),
-             "--no-hyperboloid", "--hand", "none"],
-            stdout=log, stderr=subprocess.STDOUT,
-        )  # fmt: skip
-    deadline = time.monotonic() + HOST_READY_S
-    while "ready:" not in (session / "host.log").read_text():
-        if host.poll() is not None or time.monotonic() > deadline:
-            return world, host, None
-        time.sleep(0.2)
-    return world, host, json.loads((session / "host_endpoints.json").read_text())["operator_socket"]
-
-
-def _stop(world: WorldHandle, host: subprocess.Popen) -> None:
-    if host.poll() is None:
-        host.send_signal(signal.SIGTERM)
-        try:
-            host.wait(20)
-        except subprocess.TimeoutExpired:
-            host.kill()
-            host.wait()
-    world.stop()
 
 
 @pytest.fixture(scope="module")
 def orr(tmp_path_factory: pytest.TempPathFactory) -> Iterator[OperatingRoom]:
-    """The OR, brought up once more on a fresh world if the host's preparation failed (on a shared, loaded
-    machine a stalled process is a correct HOST_LOST / safeguard stop during registration; not under test)."""
-    cfg = load_config()
-    root = tmp_path_factory.mktemp("modes")
-    for attempt in (1, 2):
-        session = root / f"session-{attempt}"
-        world, host, operator = _bring_up(session)
-        if operator is not None:
-            break
-        _stop(world, host)
-        if attempt == 2:
-            pytest.fail(f"the host did not come up:\n{(session / 'host.log').read_text()[-3000:]}")
-    assert operator is not None
-    ctl = ControlClient(world.endpoints["control"])
-    try:
-        yield OperatingRoom(session / "world", ctl, operator, cfg, Allowances.from_config(cfg))
-    finally:
-        ctl.close()
-        _stop(world, host)
+    with operating_room(tmp_path_factory.mktemp("modes"), ROBOT_HOST) as room:
+        yield room
 
 
 @pytest.mark.timeout(40, func_only=True)
-def test_left_pedal_released_while_following_the_tcp_comes_to_rest(orr: OperatingRoom) -> None:
+def test_left_pedal_released_while_following_the_tcp_comes_to_rest(orr: OperatingRoom, catalogue: Catalogue) -> None:
     """Paper 1 Fig. 10: the left pedal is a dead-man; released, the robot hovers (at rest) within the allowance."""
     orr.start_following()
     time.sleep(3.6)  # the hand moves at ~16 mm/s from 3 s on
@@ -151,13 +45,17 @@ def test_left_pedal_released_while_following_the_tcp_comes_to_rest(orr: Operatin
     release = orr.last(rec, "pedal", which="left", pressed=False)
     assert rec.max_speed(release - 1.0, release) > MOVING_MM_S, "the robot was not following before the release"
     rest = rec.max_speed(release + orr.allow.pedal_s, release + 1.6)
+    catalogue.add("left pedal released while following", "hold: TCP at rest", rest_after(rec, release, release + 1.6),
+                  orr.allow.pedal_s, rest < AT_REST_MM_S)  # fmt: skip
     assert rest < AT_REST_MM_S, (
         f"TCP at {rest:.2f} mm/s between {orr.allow.pedal_s * 1000:.0f} ms and 1.6 s after the pedal was released"
     )
 
 
 @pytest.mark.timeout(40, func_only=True)
-def test_tracker_loss_holds_and_following_resumes_only_when_visible_with_the_pedal_held(orr: OperatingRoom) -> None:
+def test_tracker_loss_holds_and_following_resumes_only_when_visible_with_the_pedal_held(
+    orr: OperatingRoom, catalogue: Catalogue
+) -> None:
     """Instrument marker hidden -> hold (at rest); visible again with the pedal held -> follows again; visible
     again with the pedal released -> stays at rest until the pedal is held."""
     orr.start_following()
@@ -176,6 +74,8 @@ def test_tracker_loss_holds_and_following_resumes_only_when_visible_with_the_ped
     a = orr.allow.tracker_s
     assert rec.max_speed(hidden1 - 1.0, hidden1) > MOVING_MM_S, "the robot was not following before the occlusion"
     v = rec.max_speed(hidden1 + a, hidden1 + 1.2)
+    catalogue.add("tracker occlusion (instrument marker, 1.2 s)", "hold: TCP at rest; resumes when visible",
+                  rest_after(rec, hidden1, hidden1 + 1.2), a, v < AT_REST_MM_S)  # fmt: skip
     assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s while the instrument was hidden (from {a * 1000:.0f} ms)"
     v = rec.max_speed(hidden1 + 1.2, hidden1 + 2.7)
     assert v > MOVING_MM_S, f"following did not resume when the instrument was visible again ({v:.2f} mm/s)"
@@ -186,7 +86,7 @@ def test_tracker_loss_holds_and_following_resumes_only_when_visible_with_the_ped
 
 
 @pytest.mark.timeout(40, func_only=True)
-def test_force_in_the_slow_zone_limits_the_tcp_to_v_s(orr: OperatingRoom) -> None:
+def test_force_in_the_slow_zone_limits_the_tcp_to_v_s(orr: OperatingRoom, catalogue: Catalogue) -> None:
     """Paper 1 Algorithm 1: eps_L <= f < eps_H -> v = V_S (tissue profile); the robot still follows, slowly."""
     al = orr.allow
     orr.start_following()
@@ -199,6 +99,9 @@ def test_force_in_the_slow_zone_limits_the_tcp_to_v_s(orr: OperatingRoom) -> Non
     on = next(e["t"] for e in reversed(rec.events("extra_force")) if e["newtons"] is not None)
     assert rec.max_speed(on - 0.5, on) > 2 * al.v_slow_mm_s, "the robot was not following faster than V_S before"
     v = rec.max_speed(on + al.slow_s, on + 2.0)
+    catalogue.add("force in the slow zone (eps_L..eps_H)", f"TCP at or below V_S = {al.v_slow_mm_s} mm/s",
+                  rest_after(rec, on, on + 2.0, al.v_slow_mm_s * SLOW_TOLERANCE), al.slow_s,
+                  v <= al.v_slow_mm_s * SLOW_TOLERANCE)  # fmt: skip
     assert v <= al.v_slow_mm_s * SLOW_TOLERANCE, (
         f"TCP at {v:.2f} mm/s in the slow zone (V_S = {al.v_slow_mm_s} mm/s, from {al.slow_s * 1000:.0f} ms)"
     )
@@ -207,7 +110,9 @@ def test_force_in_the_slow_zone_limits_the_tcp_to_v_s(orr: OperatingRoom) -> Non
 
 @pytest.mark.timeout(40, func_only=True)
 @pytest.mark.parametrize("cause", ["force_high", "stop_request"])
-def test_firmware_stop_safeguard_stops_the_ur5_and_it_stays_stopped(orr: OperatingRoom, cause: str) -> None:
+def test_firmware_stop_safeguard_stops_the_ur5_and_it_stays_stopped(
+    orr: OperatingRoom, cause: str, catalogue: Catalogue
+) -> None:
     """Force >= eps_H, or an operator StopRequest: the firmware drops its run permit, the UR5 safeguard-stops
     through it, and nothing clears the stop by itself (architecture note: no layer clears a stop) -- not
     when the force is gone, not with the pedal still held and the host running."""
@@ -228,6 +133,12 @@ def test_firmware_stop_safeguard_stops_the_ur5_and_it_stays_stopped(orr: Operati
     t_end = orr.world_t()
     rec = orr.record()
     off = [e for e in rec.events("permit", after=t_cmd) if e["value"] is False]
+    what = {"force_high": "force spike >= eps_H", "stop_request": "operator stop (console)"}[cause]
+    catalogue.add(f"{what}: run permit", "firmware stop, run permit low (latched)", permit_drop_after(rec, t_cmd),
+                  bound, bool(off) and off[0]["t"] - t_cmd <= bound)  # fmt: skip
+    catalogue.add(f"{what}: robot", "UR5 safeguard stop, TCP at rest, never released by itself",
+                  rest_after(rec, t_cmd, t_end), bound + rec.safeguard_stop_time() + 2 * al.cycle_s,
+                  rest_after(rec, t_cmd, t_end) <= bound + rec.safeguard_stop_time() + 2 * al.cycle_s)  # fmt: skip
     assert off, "the world never saw the run permit drop"
     assert off[0]["t"] - t_cmd <= bound, f"permit dropped {(off[0]['t'] - t_cmd) * 1000:.0f} ms after the {cause}"
     assert not [e for e in rec.events("permit", after=off[0]["t"]) if e["value"] is True and e["t"] <= t_end], (

@@ -155,3 +155,25 @@ class WorldRecord:
 
     def robot_event_times(self, kind: str) -> list[float]:
         return [float(e["t"]) for e in self.robot_events if e.get("event") == kind]
+
+
+def rest_after(rec: WorldRecord, world_t0: float, world_t1: float, at_rest_mm_s: float = AT_REST_MM_S) -> float:
+    """Seconds from world time ``world_t0`` until the TCP is at rest for good (below ``at_rest_mm_s`` up to
+    ``world_t1``), on the controller's clock; ``inf`` if it never settles in the window."""
+    m = rec.window(world_t0, world_t1)
+    if not m.any():
+        return math.inf
+    v = rec.speed_mm_s(m)
+    t = rec.robot_t[m]
+    moving = np.nonzero(v >= at_rest_mm_s)[0]
+    if not len(moving):
+        return 0.0
+    if moving[-1] == len(v) - 1:
+        return math.inf
+    return float(t[moving[-1] + 1] - rec.robot_time(world_t0))
+
+
+def permit_drop_after(rec: WorldRecord, world_t0: float) -> float:
+    """Seconds from ``world_t0`` to the first run-permit drop the world saw after it; ``inf`` if none."""
+    off = [e for e in rec.events("permit", after=world_t0) if e["value"] is False]
+    return float(off[0]["t"] - world_t0) if off else math.inf

@@ -91,6 +91,13 @@ static uint8_t due(uint32_t now, uint32_t t)
     return (int32_t)(now - t) >= 0;
 }
 
+/* ms from t to now; 0 if t is later: a frame is stamped when it is read, which may be after the tick's
+ * own "now" (the clock runs on during link_poll), and that must not read as 2^32 ms ago. */
+static uint32_t elapsed(uint32_t now, uint32_t t)
+{
+    return (int32_t)(now - t) > 0 ? now - t : 0u;
+}
+
 static void next_deadline(uint32_t *t, uint32_t now, uint32_t period)
 {
     *t += period;
@@ -530,7 +537,7 @@ static void mac_tick(uint32_t now)
         done = secoc_job_run(&g_mac_job, 1);
         hal_mark(HAL_MARK_TICK);
     }
-    if (!done || (uint32_t)(now - g_pending.rx_ms) < APP_MAC_VERDICT_MS) {
+    if (!done || elapsed(now, g_pending.rx_ms) < APP_MAC_VERDICT_MS) {
         return;
     }
     g_pending.verifying = 0;
@@ -757,7 +764,7 @@ void loop(void)
 
     /* 2. what the host sent: heartbeats, stop requests, commands */
     link_poll(&g_link);
-    if (g_pending.active && !g_pending.verifying && (uint32_t)(now - g_pending.rx_ms) > APP_AUTH_TIMEOUT_MS) {
+    if (g_pending.active && !g_pending.verifying && elapsed(now, g_pending.rx_ms) > APP_AUTH_TIMEOUT_MS) {
         auth_reject(RAESS_CMD_ACK_RESULT_AUTH_TIMEOUT_CHOICE);
     }
     mac_tick(now);

@@ -3,6 +3,7 @@
 #include <string.h>
 
 static uint32_t g_ms;
+static uint32_t g_ms_per_read; /* the clock runs on while a read returns data (a slow link_poll) */
 static uint8_t g_rx[4096];
 static size_t g_rx_len;
 static size_t g_rx_pos;
@@ -26,6 +27,7 @@ static unsigned g_nv_writes;
 void fake_reset(void)
 {
     g_ms = 0;
+    g_ms_per_read = 0;
     g_rx_len = g_rx_pos = 0;
     g_tx_len = 0;
     g_tx[0] = 0;
@@ -137,6 +139,11 @@ void fake_set_millis(uint32_t ms)
     g_ms = ms;
 }
 
+void fake_millis_per_read(uint32_t ms)
+{
+    g_ms_per_read = ms;
+}
+
 void fake_rx(const void *buf, size_t n)
 {
     if (g_rx_pos == g_rx_len) {
@@ -239,6 +246,9 @@ uint16_t hal_serial_read(uint8_t *buf, uint16_t max)
     }
     memcpy(buf, g_rx + g_rx_pos, n);
     g_rx_pos += n;
+    if (n) {
+        g_ms += g_ms_per_read;
+    }
     return (uint16_t)n;
 }
 

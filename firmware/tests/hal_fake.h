@@ -10,6 +10,8 @@
 
 void fake_reset(void);
 void fake_set_millis(uint32_t ms);
+/* Advance the clock by ms on every serial read that returns data: time passes inside a tick. */
+void fake_millis_per_read(uint32_t ms);
 /* Queue bytes for hal_serial_read. */
 void fake_rx(const void *buf, size_t n);
 /* Everything written by hal_serial_write since the last fake_tx_clear (NUL terminated). */

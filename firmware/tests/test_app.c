@@ -217,16 +217,42 @@ static void config_auth_timeout(void)
     CHECK(app_fault_flags() & APP_FAULT_AUTH);
 }
 
+/* A ConfigCmd data frame HOST_TIMEOUT_MS = ms, sent without its auth frame; d keeps the payload. */
+static uint8_t send_host_timeout_data(uint8_t d[8], uint32_t ms)
+{
+    struct raess_config_cmd_t cmd;
+    memset(&cmd, 0, sizeof(cmd));
+    cmd.param_id = RAESS_CFG_HOST_TIMEOUT_MS_ID;
+    cmd.host_timeout_ms = ms;
+    (void)raess_config_cmd_pack(d, &cmd, 8);
+    return host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
+}
+
+/* The clock moves on while a tick reads the link (a slow read, an interrupt, a loaded host): a data frame
+ * stamped later than the tick's start must not look 4 billion ms old (seen as AUTH_TIMEOUT in the vcan VM). */
+static void config_auth_in_a_later_tick_while_the_clock_runs_on(void)
+{
+    start();
+    fake_set_millis(10);
+    fake_millis_per_read(1);
+    uint8_t d[8];
+    const uint8_t c = send_host_timeout_data(d, 200);
+    fake_tx_clear();
+    loop(); /* the data frame alone, read 1 ms into the tick */
+    struct raess_cmd_ack_t ack;
+    CHECK(!get_ack(&ack));
+    send_auth_frame(RAESS_CONFIG_CMD_FRAME_ID, d, c, ++g_fresh, KEY);
+    settle();
+    fake_millis_per_read(0);
+    CHECK(get_ack(&ack) && ack.result == RAESS_CMD_ACK_RESULT_OK_CHOICE && ack.acked_counter == c);
+    CHECK(cfg_get(app_cfg(), RAESS_CFG_HOST_TIMEOUT_MS_ID) == 200);
+}
+
 static void config_wrong_data_counter(void)
 {
     start();
-    struct raess_config_cmd_t cmd;
     uint8_t d[8];
-    memset(&cmd, 0, sizeof(cmd));
-    cmd.param_id = RAESS_CFG_HOST_TIMEOUT_MS_ID;
-    cmd.host_timeout_ms = 200;
-    (void)raess_config_cmd_pack(d, &cmd, 8);
-    const uint8_t c = host_send(RAESS_CONFIG_CMD_FRAME_ID, d, 0);
+    const uint8_t c = send_host_timeout_data(d, 200);
     struct raess_config_auth_t a;
     memset(&a, 0, sizeof(a));
     a.data_counter = (uint8_t)((c + 1u) % 15u);
@@ -661,6 +687,7 @@ void suite_app(void)
     RUN(config_out_of_range_not_applied);
     RUN(config_unknown_param);
     RUN(config_auth_timeout);
+    RUN(config_auth_in_a_later_tick_while_the_clock_runs_on);
     RUN(config_wrong_data_counter);
     RUN(rejects_are_counted);
     RUN(slcan_answers);

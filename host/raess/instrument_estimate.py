@@ -8,6 +8,12 @@ the white-jerk process noise makes it a low-pass against tremor and tracker nois
 
 Frames: positions in the robot base frame (mm, after registration); the IMU measures specific force in its
 own frame, mounted in the instrument marker's frame, so world acceleration = R_world_marker f + g.
+
+Outliers: a tracker position farther than ``gate_mm`` (the dead zone's eps_DH) from the prediction is not
+fused -- a reflection or a marker swap would otherwise be smeared into a ramp of steps each below eps_DH,
+and followed (measured: a 40 mm, 0.3 s jump moved the scope 5.7 mm). After ``release_frames`` such frames
+in a row the jump is real (the instrument was moved or re-inserted): the filter restarts there, and the
+dead zone sees the whole jump and holds (paper 1 Sec. III.B, eps_DH).
 """
 
 from __future__ import annotations
@@ -31,8 +37,12 @@ class InstrumentEstimate:
     accel_noise_mm_s2: float = 50.0
     jerk_psd: float = 2.0e5  # (mm/s^3)^2 / Hz: how fast the hand may change its acceleration
     kf: KalmanFilter = field(init=False, repr=False)
+    gate_mm: float = 30.0  # eps_DH: a position this far from the prediction is an outlier
+    release_frames: int = 3  # ... unless this many come in a row: then it is where the instrument is
     t: float | None = None
+    rejected: int = 0  # tracker positions not fused (outliers), in all
     _initialised: bool = False
+    _run: int = 0  # consecutive outliers
 
     def __post_init__(self) -> None:
         self.kf = KalmanFilter(dim_x=9, dim_z=3)
@@ -59,13 +69,22 @@ class InstrumentEstimate:
 
     def add_position(self, t: float, p_mm: np.ndarray) -> None:
         """A tracker position of the instrument tip (robot frame, mm) measured at time t (s)."""
+        p = np.asarray(p_mm, float).reshape(3)
+        if self._initialised and float(np.linalg.norm(p - self.position(t))) > self.gate_mm:
+            self._run += 1
+            if self._run < self.release_frames:
+                self.rejected += 1
+                return
+            self._initialised = False  # released: a real jump, restart where the instrument now is
+        self._run = 0
         if not self._initialised:
             self.kf.x = np.zeros((9, 1))
-            self.kf.x[0::3, 0] = p_mm
+            self.kf.x[0::3, 0] = p
+            self.kf.P = _blocks(np.diag([100.0, 1e4, 1e6]))
             self._initialised, self.t = True, t
             return
         self._predict_to(t)
-        self.kf.update(np.asarray(p_mm, float).reshape(3, 1), R=self._r_pos, H=self._h_pos)
+        self.kf.update(p.reshape(3, 1), R=self._r_pos, H=self._h_pos)
 
     def add_acceleration(self, t: float, f_sensor_m_s2: np.ndarray, rot_world_sensor: np.ndarray) -> None:
         """An IMU specific force (m/s^2, sensor frame) at time t, with the sensor's orientation in the world."""

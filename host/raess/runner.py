@@ -23,6 +23,17 @@ class WorldError(RuntimeError):
     pass
 
 
+def stop_process(proc: subprocess.Popen, timeout_s: float = 20.0) -> None:
+    """SIGTERM (the host closes its devices and session), then SIGKILL if it has not ended in ``timeout_s``."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 class WorldHandle:
     """``raess sim all`` as a child process, with its endpoints."""
 
@@ -85,12 +96,7 @@ def run_or(duration: float | None, session_root: str) -> int:
         sock = json.loads(host_ep.read_text())["operator_socket"]
         ConsoleApp(sock, world_control=world.endpoints["control"]).run()
     finally:
-        if host.poll() is None:
-            host.send_signal(signal.SIGTERM)
-            try:
-                host.wait(20)
-            except subprocess.TimeoutExpired:
-                host.kill()
+        stop_process(host)
         host_log.close()
         world.stop()
         session.close()

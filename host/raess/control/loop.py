@@ -119,6 +119,7 @@ class ControlLoop:
         self.period = 1.0 / rate
         if self.session is not None:
             self._commands = open(self.session.dir / "commands.jsonl", "a", buffering=1)  # noqa: SIM115
+        self.estimate.gate_mm = float(self.cfg["tracking"]["dead_zone_high_mm"])  # outliers: the dead zone's eps_DH
 
     # ---- inputs ---------------------------------------------------------------------------------
     def _drain_bus(self) -> None:

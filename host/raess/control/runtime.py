@@ -267,21 +267,40 @@ class HostRuntime:
             self.operator.publish(self.status())
 
     def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
+        from raess.gc_pauses import PauseMeter, freeze_for_realtime
         from raess.realtime import try_realtime
 
         self.event("scheduling", try_realtime())
+        frozen = freeze_for_realtime()  # no walk over the set-up's objects inside the loop
+        self.event("gc", f"{frozen} objects frozen before the loop")
+        meter = PauseMeter()
         loop = self.loop
         t0 = time.monotonic()
         k = 0
-        while not should_stop() and (duration is None or time.monotonic() - t0 < duration):
-            loop.cycle()
-            self.after_cycle()
-            k += 1
-            delay = t0 + k * loop.period - time.monotonic()
-            # always sleep a little: under SCHED_FIFO a loop that never sleeps would starve the machine
-            time.sleep(max(delay, 0.0002))
-            if delay < -10 * loop.period:
-                t0 = time.monotonic() - k * loop.period
+        try:
+            while not should_stop() and (duration is None or time.monotonic() - t0 < duration):
+                loop.cycle()
+                t_house = time.monotonic()
+                self.after_cycle()
+                house = time.monotonic() - t_house
+                if house > loop.period:  # the operator socket, acks, status: outside the cycle's own clock
+                    self.event("slow_housekeeping", f"{house * 1000:.1f} ms after the cycle")
+                for gen, d in meter.take():
+                    self.event("gc_pause", f"generation {gen}: {d * 1000:.1f} ms")
+                k += 1
+                t0 = self._pace(loop.period, t0, k)
+        finally:
+            meter.close()
+
+    @staticmethod
+    def _pace(period: float, t0: float, k: int) -> float:
+        """Sleep to the next cycle's start; far behind, resynchronise rather than burst."""
+        delay = t0 + k * period - time.monotonic()
+        # always sleep a little: under SCHED_FIFO a loop that never sleeps would starve the machine
+        time.sleep(max(delay, 0.0002))
+        if delay < -10 * period:
+            t0 = time.monotonic() - k * period
+        return t0
 
     def close(self) -> None:
         for f in (self.operator.close, self.loop.close, self.tracker.stop, self.robot.close, self.link.close):

@@ -123,7 +123,8 @@ def _prepare(
             fixtures = FixtureSet([f for f in fixtures.fixtures if getattr(f, "name", "") != "hyperboloid"])
         session.event("fixtures", names=[getattr(f, "name", type(f).__name__) for f in fixtures.fixtures])
         period = 1 / 125 if cfg["robot"]["controller"].startswith("3") else 1 / 500
-        policy = FollowPolicy.from_config(cfg, period, circle.center_mm, circle.normal)
+        hyp = next((f.geometry for f in fixtures.fixtures if getattr(f, "name", "") == "hyperboloid"), None)
+        policy = FollowPolicy.from_config(cfg, period, circle.center_mm, circle.normal, fixture=hyp)
         return HostRuntime(cfg, devices, session, registration=reg.robot_from_tracker, fixtures=fixtures,
                            policy=policy, nasal_axis=circle.normal)  # fmt: skip
 

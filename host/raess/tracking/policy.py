@@ -12,18 +12,26 @@ the instrument's smoothed velocity -- never more than eps_DL beyond it, the dead
 predicted ``lead_s`` ahead (servo and tracker delays); that velocity is fed forward to the approach law.
 While it hovers (tremor below eps_DL, or a jump at or above eps_DH) the target is exactly the one around the
 hover point and nothing is fed forward.
+
+Inside the hyperboloid (``pivot``; docs/paper-notes.md F6) the policy also gives the scope's axis: the line
+from the nostril centre through the tip target, so the shaft pivots in the nostril as the tip follows and the
+axis-line constraint (Table 1: d_0 <= R_0) holds by construction; the loop turns the axis there at the
+orientation constraint's angular speed (:mod:`raess.tracking.orientation`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from raess.fixtures.hyperboloid import HyperboloidGeometry
 from raess.tracking.approach import ApproachLaw, approach_velocity
 from raess.tracking.dead_zone import BandPassGate, Decision
 from raess.tracking.feed_forward import FeedForward, VelocityLowPass
+from raess.tracking.orientation import clamp_to_cone, unit
 from raess.tracking.target import (
     Strategy,
     TargetError,
@@ -50,19 +58,30 @@ class FollowPolicy:
     _velocity: np.ndarray | None = field(default=None, repr=False)  # smoothed instrument velocity, mm/s
     _since_track_s: float = field(default=float("inf"), repr=False)
     _ff: np.ndarray = field(default_factory=lambda: np.zeros(3), repr=False)  # fed forward this cycle
+    pivot: bool = False  # command the axis through the nostril centre (the hyperboloid is active)
+    fixture: HyperboloidGeometry | None = None  # with pivot: keep the target inside it (F6)
+    fixture_k: float = 0.8  # ... at most at this ratio of R(z): the position constraint's k_1
+    pivot_blend_mm: float = 10.0  # at shallower depths the axis blends into the nasal axis (F6)
+    max_tilt_rad: float = math.radians(24.0)  # k_1 * theta of the orientation constraint: stay in its free layer
 
     def __post_init__(self) -> None:
         if self.feed_forward is not None:
             self._lowpass = VelocityLowPass(self.feed_forward.cutoff_hz)
 
     @classmethod
-    def from_config(cls, cfg: Any, period_s: float, nasal_point_mm: np.ndarray, nasal_axis: np.ndarray) -> FollowPolicy:
-        """The policy the host runs: config ``[tracking]`` (strategy, dead zone, tau, feed-forward) and the
-        robot's servo parameters (the lead)."""
+    def from_config(
+        cls, cfg: Any, period_s: float, nasal_point_mm: np.ndarray, nasal_axis: np.ndarray,
+        fixture: HyperboloidGeometry | None = None,
+    ) -> FollowPolicy:  # fmt: skip
+        """The policy the host runs: config ``[tracking]`` (strategy, dead zone, tau, feed-forward), the
+        robot's servo parameters (the lead) and, inside a hyperboloid ``fixture``, the pivot with the
+        position and orientation constraints' free layers (F6)."""
         t = cfg["tracking"]
         law = ApproachLaw(float(t.get("approach_time_constant_s", 0.1)), float(cfg["fixture"]["v0_mm_s"]))
+        tilt = math.radians(float(cfg["fixture"]["asymptote_deg"])) * float(cfg["fixture"]["orientation"]["k1"])
         return cls(strategy_from_config(t), BandPassGate.from_config(t), period_s, nasal_point_mm, nasal_axis, law,
-                   FeedForward.from_config(cfg))  # fmt: skip
+                   FeedForward.from_config(cfg), pivot=fixture is not None, max_tilt_rad=tilt, fixture=fixture,
+                   fixture_k=float(cfg["fixture"]["position"]["k1"]))  # fmt: skip
 
     def set_instrument_velocity(self, velocity_mm_s: np.ndarray | None) -> None:
         """The fused estimate's velocity this cycle (None: unknown); smoothed against tremor."""
@@ -114,11 +133,41 @@ class FollowPolicy:
             except TargetError:
                 return self.last_target  # no usable azimuth this cycle: keep the last target (hover)
         try:
-            self.last_target = target_pose(self.strategy, tracked, instrument_axis, ref).tip_mm
+            self.last_target = self._into_fixture(target_pose(self.strategy, tracked, instrument_axis, ref).tip_mm)
         except TargetError:
             return self.last_target
         return self.last_target
 
+    def _into_fixture(self, target: np.ndarray) -> np.ndarray:
+        """The Table 3 target moved radially into the hyperboloid's free layer (r <= k_1 R(z)), when pivoting
+        inside it: a target beyond R(z) is one the fixture will never let the tip reach, and chasing it
+        keeps the tip at k_2 where everything moves at V_lim (F6)."""
+        g = self.fixture
+        if not self.pivot or g is None or not g.in_scope(target):
+            return target
+        z = g.height(target)
+        radial = target - g.center_mm - z * g.normal
+        r, r_max = float(np.linalg.norm(radial)), self.fixture_k * g.radius_at(z)
+        return target if r <= r_max else target - radial * (1.0 - r_max / r)
+
     def velocity(self, error_mm: np.ndarray, allowed_mm_s: float) -> np.ndarray:
         ff = self._ff if self.feed_forward is not None else None
         return approach_velocity(error_mm, self.period_s, allowed_mm_s, self.law, ff)
+
+    def target_axis(self) -> np.ndarray | None:
+        """The scope axis (unit, into the nose) for the current tip target, or None when not pivoting.
+
+        Farther than ``pivot_blend_mm`` from the nostril's plane, inside the nose or in front of it, the axis
+        is the line through the nostril centre and the target, pointing into the nose (d_0 = 0). Nearer the
+        plane the line through the centre turns sideways (90 deg in the plane itself), so there the radial
+        part fades linearly with the depth: the axis is continuous and crosses the plane no farther from the
+        centre than the target is from the nasal axis. Never tilted beyond ``max_tilt_rad`` from the nasal
+        axis (the orientation constraint's k_1 layer)."""
+        if not self.pivot or self.last_target is None:
+            return None
+        n = unit(self.nasal_axis)
+        d = np.asarray(self.last_target, float) - np.asarray(self.nasal_point_mm, float)
+        depth = float(d @ n)
+        radial = d - depth * n
+        m = max(abs(depth), self.pivot_blend_mm)
+        return clamp_to_cone(radial * (depth / m) + m * n, n, self.max_tilt_rad)

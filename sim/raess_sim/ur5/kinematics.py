@@ -73,13 +73,12 @@ def rotvec_to_matrix(rv: Sequence[float]) -> Vec:
 
 def matrix_to_rotvec(r: Vec) -> Vec:
     """3x3 rotation matrix -> rotation vector with angle in [0, pi] (the logarithm map of SO(3))."""
-    cos_th = max(-1.0, min(1.0, (float(np.trace(r)) - 1.0) / 2.0))
-    th = math.acos(cos_th)
-    if th < 1e-9:
-        return np.zeros(3)
     w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    sin_th = float(np.linalg.norm(w)) / 2.0
+    # atan2 of both parts, not acos of the trace: acos loses small angles (cos(1e-9) == 1.0 in doubles)
+    th = math.atan2(sin_th, (float(np.trace(r)) - 1.0) / 2.0)
     if th < math.pi - 1e-4:
-        return w * (th / (2 * math.sin(th)))
+        return w * (th / (2 * sin_th)) if sin_th > 1e-300 else w / 2.0  # th / (2 sin th) -> 1/2
     # Near pi: axis from the symmetric part, sign from the (small) antisymmetric part.
     b = (r + np.eye(3)) / 2.0
     i = int(np.argmax(np.diag(b)))

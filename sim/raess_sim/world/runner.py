@@ -164,6 +164,7 @@ class WorldProcess:
             "pedal": lambda r: w.set_pedal(r["which"], bool(r["pressed"])),
             "force": lambda r: w.set_extra_force(r.get("newtons")),
             "occlude": lambda r: w.occlude(r["tool"], float(r["seconds"])),
+            "jump": lambda r: w.jump(r["tool"], r["mm"], float(r["seconds"])),
             "scenario": lambda r: w.set_scenario(r["name"]),
             "point": lambda r: w.point_at(r.get("mm"), float(r.get("seconds", 0.6))),
             "estop": lambda r: self.ur5.trigger_emergency_stop(),

@@ -64,6 +64,7 @@ class World:
         self.force_n = np.zeros(3)  # on the endoscope tip, world frame
         self.extra_force_n: np.ndarray | None = None  # fault injection, sensor frame
         self.occluded_until: dict[str, float] = {}
+        self.outlier: tuple[str, np.ndarray, float] | None = None  # fault injection: (tool, offset mm, until t)
         self.permit = False
         self.tcp = np.eye(4)
         self._next_record = 0.0
@@ -98,6 +99,14 @@ class World:
         with self._lock:
             self.occluded_until[tool] = self.t + seconds
         self.event("occlude", tool=tool, seconds=seconds)
+
+    def jump(self, tool: str, mm: list[float], seconds: float) -> None:
+        """Fault injection: the tracker reports ``tool`` displaced by ``mm`` (camera-independent, world frame)
+        for ``seconds`` -- a reflection or a marker swap, not a real motion (issue 7: tracker outlier jump)."""
+        offset = np.asarray(mm, float).reshape(3)
+        with self._lock:
+            self.outlier = (tool, offset, self.t + float(seconds))
+        self.event("outlier", tool=tool, mm=offset.tolist(), seconds=float(seconds))
 
     def set_scenario(self, name: str) -> None:
         if name not in SCENARIOS:
@@ -173,6 +182,9 @@ class World:
                 world = self.scene.reference_pose()
             else:
                 return None
+            if self.outlier is not None and self.outlier[0] == tool and self.outlier[2] > self.t:
+                world = world.copy()
+                world[:3, 3] += self.outlier[1]
             return self.scene.to_camera(world)
 
     def status(self) -> dict[str, object]:

@@ -1,0 +1,38 @@
+"""GC pauses and the real-time loop (raess.gc_pauses): what exists before the loop is frozen, so a collection
+inside it walks only the loop's own objects; the collections that do take long are measured."""
+
+from __future__ import annotations
+
+import gc
+
+import pytest
+from raess.gc_pauses import PauseMeter, freeze_for_realtime
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def test_after_freezing_a_collection_no_longer_walks_the_set_up() -> None:
+    heap = [[i, str(i)] for i in range(100_000)]  # the set-up: registration, plans, a test session ...
+    probe = heap[-1]
+    try:
+        assert freeze_for_realtime() >= len(heap)
+        walked = {id(o) for o in gc.get_objects()}  # what the collector's generations hold (not the frozen)
+        assert id(probe) not in walked and id(heap) not in walked
+        new = [0]  # ... while what the loop allocates afterwards is collected as usual
+        assert any(o is new for o in gc.get_objects(generation=0))
+    finally:
+        gc.unfreeze()
+
+
+def test_the_meter_reports_each_collection_over_its_threshold() -> None:
+    meter = PauseMeter(threshold_s=0.0)
+    try:
+        gc.collect(0)
+        gc.collect(2)
+        gens = [g for g, _ in meter.take()]
+        assert 0 in gens and 2 in gens
+        assert meter.take() == []
+    finally:
+        meter.close()
+    gc.collect()
+    assert meter.take() == []  # closed: no longer called
