@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from catalogue import Catalogue
+from fault_report import Catalogue
 from raess.bus import Link, open_bus
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
@@ -72,7 +72,7 @@ def fw_link(transport: str, tmp_path: Path) -> Iterator[tuple[FirmwareProcess, L
 
 @pytest.fixture(scope="session")
 def catalogue(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Catalogue]:
-    """Rows of the fault catalogue report, written when the session ends (hil_tests/catalogue.py)."""
+    """Rows of the fault catalogue report, written when the session ends (hil_tests/fault_report.py)."""
     cat = Catalogue()
     yield cat
     out = Path(os.environ.get("RAESS_HIL_REPORT") or tmp_path_factory.getbasetemp() / "fault-catalogue")

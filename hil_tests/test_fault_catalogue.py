@@ -1,11 +1,15 @@
 """The fault catalogue on the simulated OR (issue 7, HIL suite): faults that the mode tests do not inject,
 each with its expected safe reaction, checked and timed on the world's own record, and written to the
-catalogue report (hil_tests/catalogue.py). The OR is the mode tests' (hil_tests/operating_room.py); the
+catalogue report (hil_tests/fault_report.py). The OR is the mode tests' (hil_tests/operating_room.py); the
 destructive faults (robot protective stop, firmware killed) come last.
 
 Link faults are written into the firmware's serial link (the pty) beside the host, as a noisy or hostile
 line would: garbage, bit flips, dropped bytes, a replayed command pair from the session's own bus log, and
 a forged command with a valid E2E protection but no key.
+
+Random fault schedules (hypothesis; ``RAESS_FAULT_SCHEDULES`` examples, 3 by default) then check the
+invariants of the issue on the same record: no stop clears by itself, the slow zone holds V_S, every stop
+brings the robot to rest within its deceleration time, and the session's bus log holds every frame.
 """
 
 from __future__ import annotations
@@ -20,12 +24,20 @@ from collections.abc import Iterator
 import can
 import numpy as np
 import pytest
-from catalogue import Catalogue
-from operating_room import OperatingRoom, operating_room
+from fault_report import Catalogue
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from raess.codec import Codec
 from raess.console.link import send_command
 from raess.replay import decode_log
-from world_record import WorldRecord, permit_drop_after, rest_after
+from raess.scenarios.operating_room import OperatingRoom, operating_room
+from raess.scenarios.world_record import (
+    AT_REST_MM_S,
+    SLOW_TOLERANCE,
+    WorldRecord,
+    permit_drop_after,
+    rest_after,
+)
 
 ROBOT_HOST = "127.0.0.74"
 HOVER_DEPTH_MM = 30.0  # in front of the nostril, where the scope touches nothing
@@ -241,6 +253,88 @@ def test_out_of_range_configuration_is_refused_with_its_range(orr: OperatingRoom
                   reply["reply"])  # fmt: skip
     assert not reply["ok"] and "outside" in reply["reply"], reply
     assert not sent, "an out-of-range value went onto the bus"
+
+
+# ---- random fault schedules (hypothesis) with invariants on the world's record -------------------------------
+FAULTS = st.sampled_from(["force_slow", "force_high", "occlude", "pedal_release", "jump"])
+SCHEDULE = st.lists(st.tuples(st.floats(0.3, 4.0), FAULTS, st.floats(0.2, 1.2)), min_size=1, max_size=4)
+
+
+def _apply(orr: OperatingRoom, kind: str, seconds: float) -> None:
+    al = orr.allow
+    if kind == "force_slow":
+        orr.ctl.call("force", newtons=[0.0, 0.0, (al.eps_low_n + al.eps_high_n) / 2])
+    elif kind == "force_high":
+        orr.ctl.call("force", newtons=[0.0, 0.0, 1.5 * al.eps_high_n])
+    elif kind == "occlude":
+        orr.ctl.call("occlude", tool="instrument", seconds=seconds)
+    elif kind == "pedal_release":
+        orr.ctl.call("pedal", which="left", pressed=False)
+    elif kind == "jump":
+        orr.ctl.call("jump", tool="instrument", mm=[0.0, 0.0, 45.0], seconds=seconds)
+
+
+def _undo(orr: OperatingRoom, kind: str) -> None:
+    if kind in ("force_slow", "force_high"):
+        orr.ctl.call("force", newtons=None)
+    elif kind == "pedal_release":
+        orr.ctl.call("pedal", which="left", pressed=True)
+
+
+@pytest.mark.timeout(240, func_only=True)
+@settings(max_examples=int(os.environ.get("RAESS_FAULT_SCHEDULES", "3")), deadline=None, database=None)
+@given(schedule=SCHEDULE)
+def test_random_fault_schedules_keep_the_invariants(orr: OperatingRoom, schedule: list) -> None:
+    """Any schedule of faults while following: (1) no stop clears by itself -- the permit comes back only after
+    an operator clear; (2) within the slow-zone allowance of a force in eps_L..eps_H the TCP is at or below V_S;
+    (3) after every permit drop the robot is at rest within the safeguard stop's deceleration time; (4) every
+    line of the session's bus log is a frame (nothing torn but possibly the last)."""
+    orr.start_following()
+    time.sleep(1.0)
+    events: list[tuple[float, str, float]] = []  # (monotonic start, kind, duration)
+    t_start = time.monotonic()
+    pending: list[tuple[float, str]] = []
+    for at, kind, seconds in sorted(schedule):
+        while pending and pending[0][0] <= t_start + at:
+            _undo(orr, pending.pop(0)[1])
+        time.sleep(max(0.0, t_start + at - time.monotonic()))
+        events.append((time.monotonic(), kind, seconds))
+        _apply(orr, kind, seconds)
+        pending = sorted([*pending, (time.monotonic() + seconds, kind)])
+    for t_end, kind in pending:
+        time.sleep(max(0.0, t_end - time.monotonic()))
+        _undo(orr, kind)
+    time.sleep(1.5)
+    rec = orr.record()
+    al = orr.allow
+    host_events = [json.loads(x) for x in (orr.session / "events.jsonl").read_text().splitlines() if x.strip()]
+    clears = [
+        float(e["mono"]) for e in host_events if e.get("kind") == "operator" and "clear_stop" in e.get("text", "")
+    ]
+    t_begin = events[0][0] - 1.0
+    # (1) the permit rises only within 1 s after an operator clear
+    for e in rec.world_events:
+        if e.get("kind") == "permit" and e["value"] is True and float(e.get("mono", 0)) > t_begin:
+            assert any(0 <= float(e["mono"]) - c <= 1.0 for c in clears), f"the permit came back by itself: {e}"
+    # (2) slow zone, while the force was on and nothing else stopped the robot
+    for t0, kind, seconds in events:
+        if kind == "force_slow" and seconds > al.slow_s + 0.1:
+            w0, w1 = rec.world_time(t0 + al.slow_s), rec.world_time(t0 + seconds - 0.05)
+            v = rec.max_speed(w0, w1)
+            assert v <= al.v_slow_mm_s * SLOW_TOLERANCE + 1e-9, f"{v:.2f} mm/s in the slow zone ({schedule})"
+    # (3) after each permit drop: at rest within the safeguard deceleration, while the permit stays low
+    drops = [e for e in rec.events("permit") if e["value"] is False and float(e.get("mono", 0)) > t_begin]
+    for d in drops:
+        ups = [e["t"] for e in rec.events("permit", after=d["t"]) if e["value"] is True]
+        end = min([*ups, d["t"] + 1.5])
+        settle = rec.safeguard_stop_time() + 3 * al.cycle_s
+        if end - d["t"] > settle + 0.1:
+            v = rec.max_speed(d["t"] + settle, end)
+            assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s {settle * 1000:.0f} ms after a permit drop ({schedule})"
+    # (4) the bus log: every line a frame
+    lines = (orr.session / "bus.log").read_text().splitlines()
+    frames_read = sum(1 for _ in can.LogReader(str(orr.session / "bus.log")))
+    assert frames_read >= len(lines) - 1, f"{len(lines) - frames_read} torn lines in the bus log"
 
 
 @pytest.mark.timeout(60, func_only=True)

@@ -20,10 +20,10 @@ import time
 from collections.abc import Iterator
 
 import pytest
-from catalogue import Catalogue
-from operating_room import MOVING_MM_S, OperatingRoom, operating_room
+from fault_report import Catalogue
 from raess.console.link import send_command
-from world_record import AT_REST_MM_S, SAFEGUARD_BIT, SLOW_TOLERANCE, permit_drop_after, rest_after
+from raess.scenarios.operating_room import MOVING_MM_S, OperatingRoom, operating_room
+from raess.scenarios.world_record import AT_REST_MM_S, SAFEGUARD_BIT, SLOW_TOLERANCE, permit_drop_after, rest_after
 
 ROBOT_HOST = "127.0.0.70"
 

@@ -13,6 +13,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from raess.bench_loop import bench_loop, bench_tracking_error
+from raess.bench_reactions import bench_reactions
 
 
 def _per_call(fn: Callable[[], object], min_time: float = 0.3) -> float:
@@ -173,6 +174,7 @@ BENCHES: dict[str, Callable[[], list[str]]] = {
     "config-rtt": bench_config_rtt,
     "rtde": bench_rtde,
     "loop": bench_loop,  # issue 5 "Budgets" (raess.bench_loop)
+    "reactions": bench_reactions,  # issue 7 "Budgets" (raess.bench_reactions)
     "tracking-error": bench_tracking_error,
 }
 

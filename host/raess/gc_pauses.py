@@ -18,10 +18,10 @@ import time
 from typing import Any
 
 
-def freeze_for_realtime() -> int:
-    """Freeze every tracked object; returns how many are frozen now."""
+def freeze_for_realtime() -> None:
+    """Freeze every tracked object. Constant time; ``gc.get_freeze_count()`` is not (it walks the list: 72 ms
+    for 443,000 objects inside a CI test process, and the firmware's host timeout is 100 ms)."""
     gc.freeze()
-    return gc.get_freeze_count()
 
 
 class PauseMeter:

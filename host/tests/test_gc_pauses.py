@@ -15,7 +15,8 @@ def test_after_freezing_a_collection_no_longer_walks_the_set_up() -> None:
     heap = [[i, str(i)] for i in range(100_000)]  # the set-up: registration, plans, a test session ...
     probe = heap[-1]
     try:
-        assert freeze_for_realtime() >= len(heap)
+        freeze_for_realtime()
+        assert gc.get_freeze_count() >= len(heap)
         walked = {id(o) for o in gc.get_objects()}  # what the collector's generations hold (not the frozen)
         assert id(probe) not in walked and id(heap) not in walked
         new = [0]  # ... while what the loop allocates afterwards is collected as usual

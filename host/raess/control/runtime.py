@@ -271,8 +271,7 @@ class HostRuntime:
         from raess.realtime import try_realtime
 
         self.event("scheduling", try_realtime())
-        frozen = freeze_for_realtime()  # no walk over the set-up's objects inside the loop
-        self.event("gc", f"{frozen} objects frozen before the loop")
+        freeze_for_realtime()  # no walk over the set-up's objects inside the loop (raess.gc_pauses)
         meter = PauseMeter()
         loop = self.loop
         t0 = time.monotonic()

@@ -8,6 +8,7 @@ operator and fault-injection commands, and records ground truth as it goes.
 from __future__ import annotations
 
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -80,7 +81,9 @@ class World:
         if self._gt is not None:
             import json
 
-            self._events.write(json.dumps({"t": self.t, "kind": kind, **fields}) + "\n")
+            # world time, and the machine's monotonic clock: the host's session logs carry the same clock
+            rec = {"t": self.t, "mono": round(time.monotonic(), 6), "kind": kind, **fields}
+            self._events.write(json.dumps(rec) + "\n")
 
     def set_pedal(self, which: str, pressed: bool) -> None:
         sw = {"left": self.left, "right": self.right}.get(which)

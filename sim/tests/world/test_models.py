@@ -51,7 +51,8 @@ def test_pedal_bounces_then_settles(bounce_ms: float, seed: int) -> None:
     sw = BouncingSwitch(bounce_ms=bounce_ms, seed=seed)
     assert sw.level_at(0.5) == 1  # released: the pull-up holds the pin high
     sw.set(True, 1.0)
-    levels = [sw.level_at(1.0 + k * 1e-4) for k in range(int(bounce_ms * 10) + 20)]
+    step = bounce_ms / 1000 / 5000  # fine enough to land inside a bounce of a 0.5 ms burst (10 kHz missed them)
+    levels = [sw.level_at(1.0 + k * step) for k in range(5000 + 20)]
     assert levels[-1] == 0  # settled pressed (active low)
     assert sw.level_at(1.0 + bounce_ms / 1000 + 1e-6) == 0
     assert len(set(levels)) == 2  # it did bounce

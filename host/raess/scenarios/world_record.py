@@ -1,5 +1,6 @@
-"""The simulated world's own record, read back for the mode tests (issue 5, "Tests": mode logic on the
-simulated robot's own record), and the stop allowances those tests grant, each built from the configuration.
+"""The simulated world's own record, read back for the mode and fault tests and the reaction benchmark (issue 5,
+"Tests": mode logic on the simulated robot's own record), and the stop allowances they grant, each built from
+the configuration.
 
 What is read: ``robot/ur5_truth.csv`` (one row per controller cycle: controller time, joint positions and
 velocities, safety bits), ``robot/ur5_events.jsonl`` (safeguard stop / release), ``world.csv`` (the world's
@@ -21,9 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from raess.config import Config
 from raess_sim.ur5.controller import StopDecelerations
 from raess_sim.ur5.kinematics import UR5Kinematics
+
+from raess.config import Config
 
 SAFEGUARD_BIT = 1 << 4  # RTDE safety_status_bits: safeguard stopped
 HOLD_DECELERATION_M_S2 = 2.0  # raess.devices.robot.RobotClient.hold(): servoStop(2.0)
@@ -126,6 +128,16 @@ class WorldRecord:
         self._world_t, self._world_robot_t = clock[:, 0], clock[:, 1]
         self.world_events = read_events(run_dir / "world_events.jsonl")
         self.robot_events = read_events(run_dir / "robot" / "ur5_events.jsonl")
+
+    def world_time(self, mono: float) -> float:
+        """World time at the machine's monotonic time ``mono`` (world events carry both clocks; the world's
+        clock slips when its loop falls far behind, so the nearest event before ``mono`` anchors it)."""
+        anchors = [(float(e["mono"]), float(e["t"])) for e in self.world_events if "mono" in e]
+        if not anchors:
+            raise ValueError("this world record has no monotonic anchors (a world older than its 'mono' events)")
+        before = [a for a in anchors if a[0] <= mono] or anchors[:1]
+        m, t = before[-1]
+        return t + (mono - m)
 
     def robot_time(self, world_t: float) -> float:
         """The controller's clock at world time ``world_t`` (the world records both, 200 Hz)."""

@@ -1,4 +1,4 @@
-"""The simulated operating room for the end-to-end suites that judge the world's own record.
+"""The simulated operating room, for the end-to-end suites and benchmarks that judge the world's own record.
 
 One OR: the world (UR5 over RTDE, NDI tracker, pedals, tissue, IMU), the native firmware, and the host in its
 own process (``raess.host_process --no-hyperboloid``: the real host -- clears the power-on stop, registers,
@@ -19,15 +19,16 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import pytest
+from raess_sim.world.control import ControlClient
+
 from raess.config import Config, load_config
 from raess.console.link import send_command
 from raess.control.operator_socket import OperatorClient
 from raess.runner import WorldHandle, stop_process
-from raess_sim.world.control import ControlClient
-from world_record import Allowances, WorldRecord
+from raess.scenarios.world_record import Allowances, WorldRecord
 
 HOST_READY_S = 150.0  # registration + nostril fit on a loaded 2-core machine
+HAND_AT_START_S = 0.5  # the tracker's and the estimate's frames to take the hand's jump to its start
 MOVING_MM_S = 2.0  # "following": the TCP reached at least this speed in the window
 
 
@@ -73,11 +74,17 @@ class OperatingRoom:
         raise AssertionError(f"the stop could not be cleared: {self.ctl.call('status')}")
 
     def start_following(self) -> None:
-        """A clean start: no stop, no force, pedal up; then the wander hand from its start, pedal held."""
+        """A clean start: no stop, no force, pedal up; then the wander hand from its start, pedal held.
+
+        The simulated hand jumps to its start when the scenario begins (a teleport, not a motion): the host's
+        estimate takes a jump beyond eps_DH only after a few frames (raess.instrument_estimate), and the dead
+        zone then holds until following is re-engaged -- so the pedal goes down once the hand is there, as the
+        scenario runner does."""
         self.clear_stops()
         self.ctl.call("pedal", which="left", pressed=False)
         time.sleep(0.3)
         self.ctl.call("scenario", name="wander")
+        time.sleep(HAND_AT_START_S)
         self.ctl.call("pedal", which="left", pressed=True)
 
     def last(self, rec: WorldRecord, kind: str, **match: object) -> float:
@@ -122,7 +129,7 @@ def operating_room(root: Path, robot_host: str) -> Iterator[OperatingRoom]:
             break
         _stop(world, host)
         if attempt == 2:
-            pytest.fail(f"the host did not come up:\n{(session / 'host.log').read_text()[-3000:]}")
+            raise RuntimeError(f"the host did not come up:\n{(session / 'host.log').read_text()[-3000:]}")
     assert operator is not None
     ctl = ControlClient(world.endpoints["control"])
     try:
