@@ -1,4 +1,5 @@
-"""Authenticated commands against the real native firmware over its pty (issue: operator console,
+"""Authenticated commands against the real native firmware over its pty and over SocketCAN (vcan, in the VM
+where the kernel lacks it: the bus-level subset of the fault catalogue) (issue: operator console,
 authenticated commands): forged, unauthenticated and replayed commands are refused with a nack and
 counted, and the freshness floor survives a firmware restart on the same EEPROM file."""
 
@@ -15,14 +16,19 @@ from raess.bus import Link, Received, open_bus
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = pytest.mark.timeout(120)  # the vcan VM (TCG) runs Python ~40x slower
 CFG = load_config()
 
 
-def start(run_dir: Path) -> tuple[FirmwareProcess, Link]:
-    fw = FirmwareProcess(run_dir, nv=run_dir / "eeprom.bin")
-    link = Link(open_bus(fw.spec(CFG["bus"]["serial_baud"], CFG["bus"]["can_bitrate"])), CFG)
-    wait_for(link, lambda r: r.name == "AuthStatus", 5.0)
+def start(run_dir: Path, transport: str) -> tuple[FirmwareProcess, Link]:
+    if transport == "pty":
+        fw = FirmwareProcess(run_dir, nv=run_dir / "eeprom.bin")
+        spec = fw.spec(CFG["bus"]["serial_baud"], CFG["bus"]["can_bitrate"])
+    else:
+        fw = FirmwareProcess(run_dir, nv=run_dir / "eeprom.bin", pty=False, can="vcan0")
+        spec = "socketcan:vcan0?ids=0x90,0x108"  # CmdAck, AuthStatus: filtered in the kernel (the VM is slow)
+    link = Link(open_bus(spec), CFG)
+    wait_for(link, lambda r: r.name == "AuthStatus", 10.0)
     return fw, link
 
 
@@ -40,8 +46,8 @@ def rejects(link: Link) -> int:
     return int(wait_for(link, lambda r: r.name == "AuthStatus", 2.0).signals["AuthRejects"])
 
 
-def test_forged_and_unauthenticated_commands_are_refused_and_counted(tmp_path: Path) -> None:
-    fw, link = start(tmp_path)
+def test_forged_and_unauthenticated_commands_are_refused_and_counted(tmp_path: Path, transport: str) -> None:
+    fw, link = start(tmp_path, transport)
     try:
         status = wait_for(link, lambda r: r.name == "AuthStatus", 2.0)
         assert status.signals["KeyKind"] == "DEVELOPMENT"  # this tree's own key, never a production one
@@ -63,15 +69,15 @@ def test_forged_and_unauthenticated_commands_are_refused_and_counted(tmp_path: P
         fw.stop()
 
 
-def test_a_recorded_command_replayed_after_a_restart_is_refused(tmp_path: Path) -> None:
-    fw, link = start(tmp_path)
+def test_a_recorded_command_replayed_after_a_restart_is_refused(tmp_path: Path, transport: str) -> None:
+    fw, link = start(tmp_path, transport)
     try:
         data, auth = link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=30)
         assert ack_for(link, data).signals["Result"] == "OK"
     finally:
         link.close()
         fw.stop()
-    fw, link = start(tmp_path)  # a reset: same EEPROM, new E2E receivers
+    fw, link = start(tmp_path, transport)  # a reset: same EEPROM, new E2E receivers
     try:
         floor = int(wait_for(link, lambda r: r.name == "AuthStatus", 2.0).signals["FreshnessFloor"])
         assert floor >= int(link.codec.db.decode_message(auth.arbitration_id, auth.data)["FreshnessLow"])

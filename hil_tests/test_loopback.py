@@ -24,9 +24,11 @@ def test_host_sees_the_firmware_heartbeat(fw_link) -> None:
     assert period == pytest.approx(0.100, abs=0.02)
     assert second.signals["FwState"] == "RUN"
     wait_for(link, lambda r: r.name == "SafetyState", 2.0)
-    wait_for(link, lambda r: r.name == "SafetyState", 2.0)
+    got = wait_for(link, lambda r: r.name == "SafetyState", 2.0)
     assert link.state("SafetyState") is e2e.ReceiverState.VALID
-    assert link.is_fresh("SafetyState")
+    # fresh when it arrived (judged at its receipt: in the TCG VM this test's own Python may take longer
+    # than the 50 ms SafetyState timeout between the receipt and this line)
+    assert link.is_fresh("SafetyState", now=got.rx_time)
     # a reset starts in the stop state with the permit low (the safety logic's first rule)
     st = link.latest("SafetyState")
     assert st and st.signals["State"] == "STOP" and st.signals["RunPermit"] == 0

@@ -42,6 +42,11 @@ class OperatingRoom:
     host: subprocess.Popen | None = None
 
     @property
+    def world_control(self) -> str:
+        """The world's control socket path (what the console's simulation keys talk to)."""
+        return str(json.loads((self.run_dir / "endpoints.json").read_text())["control"])
+
+    @property
     def session(self) -> Path:
         """The host's session directory (bus.log, commands.jsonl, events.jsonl); the world's is inside it."""
         return self.run_dir.parent
