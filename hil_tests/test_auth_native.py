@@ -21,8 +21,8 @@ CFG = load_config()
 
 
 def start(run_dir: Path, transport: str) -> tuple[FirmwareProcess, Link]:
-    if transport == "pty":
-        fw = FirmwareProcess(run_dir, nv=run_dir / "eeprom.bin")
+    if transport in ("pty", "avr"):  # avr: the ATmega328P image in the simavr board, its EEPROM in the file
+        fw = FirmwareProcess(run_dir, nv=run_dir / "eeprom.bin", target="native" if transport == "pty" else "avr")
         spec = fw.spec(CFG["bus"]["serial_baud"], CFG["bus"]["can_bitrate"])
     else:
         fw = FirmwareProcess(run_dir, nv=run_dir / "eeprom.bin", pty=False, can="vcan0")
@@ -70,6 +70,15 @@ def test_forged_and_unauthenticated_commands_are_refused_and_counted(tmp_path: P
 
 
 def test_a_recorded_command_replayed_after_a_restart_is_refused(tmp_path: Path, transport: str) -> None:
+    replayed_after_a_restart(tmp_path, transport)
+
+
+def test_the_avr_image_keeps_its_freshness_floor_in_eeprom_across_a_restart(tmp_path: Path) -> None:
+    """The same on the ATmega328P image: its EEPROM (the simavr board's --nv file) carries the floor."""
+    replayed_after_a_restart(tmp_path, "avr")
+
+
+def replayed_after_a_restart(tmp_path: Path, transport: str) -> None:
     fw, link = start(tmp_path, transport)
     try:
         data, auth = link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=30)

@@ -97,10 +97,15 @@ def test_force_in_the_slow_zone_limits_the_tcp_to_v_s(orr: OperatingRoom, catalo
     time.sleep(0.2)
     rec = orr.record()
     on = next(e["t"] for e in reversed(rec.events("extra_force")) if e["newtons"] is not None)
+    # the window ends where the world took the force away, by its own clock: the world's time slips behind the
+    # wall clock when its loop is starved (CI: 2.0 s of world time were 2.26 s of the robot's, past the
+    # removal, and the robot following at 6 mm/s after it was judged as if in the slow zone)
+    off = min(e["t"] for e in rec.events("extra_force", after=on) if e["newtons"] is None)
+    end = min(on + 2.0, off - al.cycle_s)
     assert rec.max_speed(on - 0.5, on) > 2 * al.v_slow_mm_s, "the robot was not following faster than V_S before"
-    v = rec.max_speed(on + al.slow_s, on + 2.0)
+    v = rec.max_speed(on + al.slow_s, end)
     catalogue.add("force in the slow zone (eps_L..eps_H)", f"TCP at or below V_S = {al.v_slow_mm_s} mm/s",
-                  rest_after(rec, on, on + 2.0, al.v_slow_mm_s * SLOW_TOLERANCE), al.slow_s,
+                  rest_after(rec, on, end, al.v_slow_mm_s * SLOW_TOLERANCE), al.slow_s,
                   v <= al.v_slow_mm_s * SLOW_TOLERANCE)  # fmt: skip
     assert v <= al.v_slow_mm_s * SLOW_TOLERANCE, (
         f"TCP at {v:.2f} mm/s in the slow zone (V_S = {al.v_slow_mm_s} mm/s, from {al.slow_s * 1000:.0f} ms)"

@@ -39,9 +39,10 @@ class FirmwareProcess:
         nv: Path | None = None,
     ) -> None:
         """``target``: "native" (the Linux process) or "avr" (the ATmega328P image in the simavr board runner,
-        which speaks the same CLI and the serial link only). ``nv``: the native firmware's EEPROM stand-in
-        (default ``run_dir/fw-nv.bin``): a firmware restarted on the same file keeps its authentication
-        freshness floor, as a real UNO keeps its EEPROM."""
+        which speaks the same CLI and the serial link only). ``nv``: the EEPROM's file (default
+        ``run_dir/fw-nv.bin``; the simavr board loads it into the emulated EEPROM and writes it back): a
+        firmware restarted on the same file keeps its authentication freshness floor, as a real UNO keeps
+        its EEPROM."""
         if target == "avr":
             self.binary = binary or paths.repo_root() / "sim" / "avr_board" / "build" / "raess-avr-board"
             elf = paths.repo_root() / "firmware" / "build" / "avr" / "raess-fw.elf"
@@ -49,7 +50,7 @@ class FirmwareProcess:
                 raise FirmwareError(f"{elf} is not built: run `make -C firmware avr`")
             if can:
                 raise FirmwareError("the UNO has no CAN controller: the AVR image speaks the serial link only")
-            cmd_head = [str(self.binary), "--elf", str(elf)]
+            cmd_head = [str(self.binary), "--elf", str(elf), "--nv", str(nv or run_dir / "fw-nv.bin")]
         elif target == "native":
             self.binary = binary or paths.firmware_binary()
             cmd_head = [str(self.binary)]

@@ -30,6 +30,7 @@
 #include <unistd.h>
 
 #include <avr_adc.h>
+#include <avr_eeprom.h>
 #include <avr_ioport.h>
 #include <avr_twi.h>
 #include <avr_uart.h>
@@ -577,11 +578,76 @@ static void lockstep_uart_speed(void)
     }
 }
 
+/* ---- EEPROM (--nv FILE): a UNO keeps its EEPROM across resets and power cycles, and so does this board:
+ * the file is loaded into simavr's EEPROM at start and written back whenever the firmware changed it
+ * (checked every NV_CHECK_NS of wall time, and at exit). A SIGKILL loses at most that much: the firmware
+ * stores its freshness bound a reserve ahead of use (firmware/src/secoc.h), so nothing it has used is lost. */
+#define NV_SIZE 1024u /* ATmega328P */
+#define NV_CHECK_NS 20000000ull
+static int g_nv_fd = -1;
+static uint8_t g_nv_saved[NV_SIZE];
+static uint64_t g_nv_next_ns;
+
+static uint64_t mono_ns(void);
+
+static int nv_open(const char *path)
+{
+    g_nv_fd = open(path, O_RDWR | O_CREAT | O_CLOEXEC, 0600);
+    if (g_nv_fd < 0) {
+        fprintf(stderr, "raess-avr-board: --nv %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    memset(g_nv_saved, 0xFF, sizeof(g_nv_saved)); /* a blank EEPROM reads 0xFF */
+    if (pread(g_nv_fd, g_nv_saved, sizeof(g_nv_saved), 0) < 0) {
+        fprintf(stderr, "raess-avr-board: --nv %s: cannot read: %s\n", path, strerror(errno));
+        return -1;
+    }
+    /* simavr's EEPROM ioctls return -1 even when they did their job (the value means "not mine" to
+     * avr_ioctl, which then asks the other peripherals too): judge by reading the image back */
+    avr_eeprom_desc_t d = {.ee = g_nv_saved, .offset = 0, .size = NV_SIZE};
+    (void)avr_ioctl(g_avr, AVR_IOCTL_EEPROM_SET, &d);
+    uint8_t back[NV_SIZE];
+    memset(back, 0, sizeof(back));
+    avr_eeprom_desc_t r = {.ee = back, .offset = 0, .size = NV_SIZE};
+    (void)avr_ioctl(g_avr, AVR_IOCTL_EEPROM_GET, &r);
+    if (r.ee == NULL || memcmp(r.ee, g_nv_saved, NV_SIZE) != 0) {
+        fprintf(stderr, "raess-avr-board: simavr did not take the EEPROM image of %s\n", path);
+        return -1;
+    }
+    return 0;
+}
+
+static void nv_service(bool now)
+{
+    if (g_nv_fd < 0) {
+        return;
+    }
+    const uint64_t t = mono_ns();
+    if (!now && t < g_nv_next_ns) {
+        return;
+    }
+    g_nv_next_ns = t + NV_CHECK_NS;
+    uint8_t cur[NV_SIZE];
+    avr_eeprom_desc_t d = {.ee = cur, .offset = 0, .size = NV_SIZE};
+    (void)avr_ioctl(g_avr, AVR_IOCTL_EEPROM_GET, &d); /* -1 even on success: see nv_open */
+    if (d.ee == NULL) {
+        return;
+    }
+    if (memcmp(d.ee, g_nv_saved, NV_SIZE) != 0) { /* d.ee: simavr may point at its own copy instead */
+        if (pwrite(g_nv_fd, d.ee, NV_SIZE, 0) == (ssize_t)NV_SIZE) {
+            memcpy(g_nv_saved, d.ee, NV_SIZE);
+        } else {
+            fprintf(stderr, "raess-avr-board: cannot write the EEPROM file: %s\n", strerror(errno));
+        }
+    }
+}
+
 static void service_io(void)
 {
     pty_read();
     uart_feed();
     pty_flush();
+    nv_service(false);
 }
 
 static void run_free(void)
@@ -685,6 +751,7 @@ static int run_lockstep(void)
                     !!(g_avr->data[ADDR_UCSR0B] & (1u << BIT_UDRIE0)), g_in_len - g_in_pos);
         }
         sio_send_outputs(SIMIO_STEP_DONE);
+        nv_service(false);
     }
     return 0;
 }
@@ -695,7 +762,7 @@ static void usage(FILE *out)
 {
     fprintf(out,
             "usage: raess-avr-board [--elf FILE] --pty-link PATH [--sim-io PATH [--lockstep]]\n"
-            "                       [--realtime | --fast] [--report-cycles FILE]\n"
+            "                       [--realtime | --fast] [--report-cycles FILE] [--nv FILE]\n"
             "  --elf FILE       the AVR image (default: firmware/build/avr/raess-fw.elf of this checkout,\n"
             "                   or $RAESS_AVR_ELF)\n"
             "  --pty-link PATH  the UNO's serial link on a new pty; PATH becomes a symlink to its slave\n"
@@ -704,6 +771,7 @@ static void usage(FILE *out)
             "  --realtime       pace emulated cycles to the wall clock (default)\n"
             "  --fast           run as fast as the host allows\n"
             "  --report-cycles FILE  write the cycle report (JSON) there on exit\n"
+            "  --nv FILE        the EEPROM's contents: loaded at start, written back as the firmware changes them\n"
             "Exit codes: 0 clean stop (SIGTERM/SIGINT), 1 usage, 2 cannot load/open, 3 the AVR crashed.\n");
 }
 
@@ -757,9 +825,10 @@ int main(int argc, char **argv)
                                          {"realtime", no_argument, NULL, 'r'},
                                          {"fast", no_argument, NULL, 'f'},
                                          {"report-cycles", required_argument, NULL, 'c'},
+                                         {"nv", required_argument, NULL, 'n'},
                                          {"help", no_argument, NULL, 'h'},
                                          {NULL, 0, NULL, 0}};
-    const char *elf = NULL, *pty = NULL, *simio = NULL, *report_path = NULL;
+    const char *elf = NULL, *pty = NULL, *simio = NULL, *report_path = NULL, *nv_path = NULL;
     int c;
     while ((c = getopt_long(argc, argv, "", opts, NULL)) != -1) {
         switch (c) {
@@ -770,6 +839,7 @@ int main(int argc, char **argv)
         case 'r': g_fast = false; break;
         case 'f': g_fast = true; break;
         case 'c': report_path = optarg; break;
+        case 'n': nv_path = optarg; break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return 1;
         }
@@ -816,6 +886,9 @@ int main(int argc, char **argv)
     g_avr->frequency = F_CPU;
     g_avr->vcc = g_avr->avcc = g_avr->aref = 5000;
     g_avr->sleep = board_sleep;
+    if (nv_path && nv_open(nv_path) != 0) {
+        return 2;
+    }
 
     /* UART0: our own bridge; no usleep on UCSR0A reads, no console echo */
     uint32_t flags = 0;
@@ -869,6 +942,10 @@ int main(int argc, char **argv)
                 unlink(g_link); /* only our own link */
             }
         }
+    }
+    nv_service(true); /* what the firmware last wrote stays in the file */
+    if (g_nv_fd >= 0) {
+        close(g_nv_fd);
     }
     const char *prof_path = getenv("RAESS_AVR_PROFILE");
     if (g_prof && prof_path) {
