@@ -16,7 +16,7 @@ from raess.replay import decode_log
 pytestmark = pytest.mark.timeout(90)
 
 
-def test_host_sees_the_firmware_heartbeat(fw_link) -> None:
+def test_host_sees_the_firmware_heartbeat(fw_link, transport: str) -> None:
     _, link, _ = fw_link
     first = wait_for(link, lambda r: r.name == "FwStatus", 5.0)
     second = wait_for(link, lambda r: r.name == "FwStatus", 5.0)
@@ -26,9 +26,12 @@ def test_host_sees_the_firmware_heartbeat(fw_link) -> None:
     wait_for(link, lambda r: r.name == "SafetyState", 2.0)
     got = wait_for(link, lambda r: r.name == "SafetyState", 2.0)
     assert link.state("SafetyState") is e2e.ReceiverState.VALID
-    # fresh when it arrived (judged at its receipt: in the TCG VM this test's own Python may take longer
-    # than the 50 ms SafetyState timeout between the receipt and this line)
-    assert link.is_fresh("SafetyState", now=got.rx_time)
+    # fresh when it arrived, by the sender-clock model. Over the pty, within the catalogue's 50 ms timeout;
+    # in the TCG VM (vcan) Python runs ~40x slower and frames wait in the socket queue for tens of ms before
+    # this process reads them -- there the model must still give the age of a frame that is current (< 1 s),
+    # but a 50 ms judgement would measure the emulator, not the link
+    limit = link.cfg.timeout_s("SafetyState") if transport == "pty" else 1.0
+    assert link.age("SafetyState", now=got.rx_time) <= limit, link.age("SafetyState", now=got.rx_time)
     # a reset starts in the stop state with the permit low (the safety logic's first rule)
     st = link.latest("SafetyState")
     assert st and st.signals["State"] == "STOP" and st.signals["RunPermit"] == 0
