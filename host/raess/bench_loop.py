@@ -151,9 +151,11 @@ def _run_following(controller: str, seconds: float, root: Path, bare_seconds: fl
         world = WorldHandle(session.dir / "world", extra=["--host", ROBOT_HOSTS[controller], "--version", controller])
         ctl = ControlClient(world.endpoints["control"])
         runtime = prepare_host(cfg, world.endpoints, session, ctl, True, log=lambda m: None)
-        bare = _bare_cycles(runtime, bare_seconds)
+        # the hand and the pedal first: the bare cycles then run straight into the loop, with no gap in the
+        # host heartbeat (a world-control call can take > 100 ms on a loaded machine: a correct HOST_LOST)
         ctl.call("scenario", name=SCENARIOS["tracking"].hand)
         ctl.call("pedal", which="left", pressed=True)
+        bare = _bare_cycles(runtime, bare_seconds)
         n0 = len(runtime.loop.stats.compute_s)
         t_follow = time.monotonic()
         runtime.run(seconds)

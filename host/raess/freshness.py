@@ -20,8 +20,15 @@ from dataclasses import dataclass, field
 
 @dataclass
 class SenderClock:
+    """The sender's clock from its uptimes: the window minimum of ``rx_time - uptime``.
+
+    The minimum is kept as a monotonic deque (each observation enters and leaves once), so ``offset`` is
+    O(1): the robot's state arrives at 500 Hz, and a plain ``min`` over the 10 s window (5,000 entries)
+    cost ~13 % of a control-loop cycle."""
+
     window_s: float = 10.0
-    _obs: deque[tuple[float, float]] = field(default_factory=deque)  # (rx_time, rx_time - uptime)
+    # candidates for the window minimum: (rx_time, rx_time - uptime), offsets strictly increasing
+    _obs: deque[tuple[float, float]] = field(default_factory=deque)
     latest_uptime_s: float | None = None
 
     def observe(self, uptime_ms: int, rx_time: float) -> None:
@@ -29,13 +36,16 @@ class SenderClock:
         if self.latest_uptime_s is not None and uptime_s + 1.0 < self.latest_uptime_s:
             self._obs.clear()  # the sender restarted (its uptime went back): forget the old clock
         self.latest_uptime_s = uptime_s
-        self._obs.append((rx_time, rx_time - uptime_s))
-        while self._obs and self._obs[0][0] < rx_time - self.window_s:
+        off = rx_time - uptime_s
+        while self._obs and self._obs[-1][1] >= off:
+            self._obs.pop()  # never the minimum again: a newer observation is at most as large
+        self._obs.append((rx_time, off))
+        while self._obs[0][0] < rx_time - self.window_s:
             self._obs.popleft()
 
     @property
     def offset(self) -> float | None:
-        return min(o for _, o in self._obs) if self._obs else None
+        return self._obs[0][1] if self._obs else None
 
     def sender_now(self, now: float) -> float | None:
         off = self.offset

@@ -24,7 +24,7 @@ from raess.control.cleaning import LensCleaning
 from raess.control.modes import Mode, Situation, decide
 from raess.devices.robot import RobotState, describe_safety
 from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
-from raess.geometry import rotvec_to_matrix
+from raess.geometry import matrix_to_rotvec, rotvec_to_matrix
 from raess.host_clock import host_uptime_ms
 from raess.instrument_estimate import InstrumentEstimate
 from raess.session import Session
@@ -338,9 +338,3 @@ class ControlLoop:
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0)))
-
-
-def matrix_to_rotvec(rot: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(rot).as_rotvec()

@@ -23,6 +23,7 @@ import numpy as np
 
 from raess.fixtures.base import EndoscopeState
 from raess.fixtures.projection import project_to_cone
+from raess.geometry import cross
 
 
 def unit(v: Any) -> np.ndarray:
@@ -37,13 +38,13 @@ def rotation_between(a: Any, b: Any) -> np.ndarray:
     """The smallest rotation vector (rad) that turns unit axis a onto unit axis b."""
     a, b = unit(a), unit(b)
     c = float(np.clip(a @ b, -1.0, 1.0))
-    w = np.cross(a, b)
+    w = cross(a, b)
     s = float(np.linalg.norm(w))
     angle = math.atan2(s, c)
     if s < 1e-12:
         if c > 0:
             return np.zeros(3)
-        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        perp = cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
         return unit(perp) * math.pi
     return w / s * angle
 

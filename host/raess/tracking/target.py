@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from raess.geometry import cross
+
 TABLE3_DISTANCES_MM = (5.0, 10.0, 15.0)
 TABLE3_ANGLES_DEG = (30.0, 45.0, 60.0)
 MIN_REFERENCE_ANGLE_DEG = 5.0  # a reference this close to the instrument axis gives no usable azimuth
@@ -96,7 +98,7 @@ def target_pose(strategy: Strategy, instrument_tip_mm: Any, instrument_axis: Any
         x = u - (u @ z) * z
     x /= np.linalg.norm(x)
     pose = np.eye(4)
-    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, np.cross(z, x), z, E
+    pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, cross(z, x), z, E
     return TrackingTarget(E, z, pose)
 
 

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
+from raess.geometry import matrix_to_rotvec, rotvec_to_matrix  # one home for the SO(3) maps (host and sim)
 
 Vec = NDArray[np.float64]
 
@@ -58,35 +59,6 @@ def _inv(t: Vec) -> Vec:
     out[:3, :3] = r
     out[:3, 3] = -r @ t[:3, 3]
     return out
-
-
-def rotvec_to_matrix(rv: Sequence[float]) -> Vec:
-    """Rodrigues' formula: rotation vector (axis * angle) -> 3x3 rotation matrix."""
-    v = np.asarray(rv, dtype=float)
-    th = float(np.linalg.norm(v))
-    if th < 1e-12:
-        return np.eye(3)
-    k = v / th
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(th) * kx + (1 - math.cos(th)) * (kx @ kx)
-
-
-def matrix_to_rotvec(r: Vec) -> Vec:
-    """3x3 rotation matrix -> rotation vector with angle in [0, pi] (the logarithm map of SO(3))."""
-    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    sin_th = float(np.linalg.norm(w)) / 2.0
-    # atan2 of both parts, not acos of the trace: acos loses small angles (cos(1e-9) == 1.0 in doubles)
-    th = math.atan2(sin_th, (float(np.trace(r)) - 1.0) / 2.0)
-    if th < math.pi - 1e-4:
-        return w * (th / (2 * sin_th)) if sin_th > 1e-300 else w / 2.0  # th / (2 sin th) -> 1/2
-    # Near pi: axis from the symmetric part, sign from the (small) antisymmetric part.
-    b = (r + np.eye(3)) / 2.0
-    i = int(np.argmax(np.diag(b)))
-    axis = b[:, i] / math.sqrt(max(b[i, i], 1e-300))
-    axis /= np.linalg.norm(axis)
-    if float(np.dot(axis, w)) < 0:
-        axis = -axis
-    return axis * th
 
 
 def pose_to_matrix(pose: Sequence[float]) -> Vec:

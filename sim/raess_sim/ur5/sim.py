@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -73,6 +73,7 @@ class UR5Sim:
         self._stop = threading.Event()
         self._started = False
         self.overruns = 0
+        self.slips = 0  # stalls longer than MAX_CATCH_UP_S (the controller clock slipped)
         self._period_log: list[float] = []
 
     # --- lifecycle ------------------------------------------------------------------------------------
@@ -130,23 +131,43 @@ class UR5Sim:
         if self.recorder is not None:
             self.recorder.sample(snap, self.ctrl.motion.mode.value)
 
-    def _run(self) -> None:
+    #: a stall longer than this is not caught up (the physics would race through it): the clock slips
+    MAX_CATCH_UP_S = 1.0
+
+    def _run(
+        self,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+        cycles: int | None = None,
+    ) -> None:
+        """The controller thread: one cycle per period, on a clock that keeps real time.
+
+        A real controller's clock is real time, and clients judge freshness by its ``timestamp``
+        (ticks x dt). When the thread falls behind (machine busy, GIL), the missed periods are ticked without
+        publishing the backlog, and the deadline advances by exactly those periods: the time the catch-up
+        itself takes is caught up on the next pass, so the controller clock never drifts behind the wall
+        clock (it drifted to 0.9x under a 500 Hz host when the catch-up time was dropped)."""
         period = self.ctrl.dt
-        next_t = time.perf_counter()
+        next_t = clock()
         last = next_t
-        while not self._stop.is_set():
+        n = 0
+        while not self._stop.is_set() and (cycles is None or n < cycles):
+            n += 1
             next_t += period
-            delay = next_t - time.perf_counter()
+            delay = next_t - clock()
             if delay > 0:
-                time.sleep(delay)
-            elif delay < -5 * period:  # far behind (machine busy): catch up without publishing the backlog
+                sleep(delay)
+            elif delay < -period:  # a period or more behind: catch up without publishing the backlog
                 self.overruns += 1
-                # a real controller's clock is real time: advance the physics (and the timestamp clients judge
-                # freshness by) over the missed cycles, publishing only the newest
-                for _ in range(int(-delay / period)):
-                    self.ctrl.tick()
-                next_t = time.perf_counter()
-            now = time.perf_counter()
+                behind = int(-delay / period)
+                if behind * period > self.MAX_CATCH_UP_S:
+                    self.slips += 1
+                    next_t = clock()
+                else:
+                    for _ in range(behind):
+                        self.ctrl.tick()
+                    next_t += behind * period
+            now = clock()
             if len(self._period_log) < 100000:
                 self._period_log.append(now - last)
             last = now

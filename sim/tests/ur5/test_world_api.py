@@ -43,3 +43,59 @@ def test_stepped_sim_records_and_stops(tmp_path: Path) -> None:
 def test_only_loopback() -> None:
     with pytest.raises(ValueError, match="loopback"):
         UR5Sim("0.0.0.0")
+
+
+class _StarvedClock:
+    """A simulated clock for the controller thread on a busy machine: every sleep wakes ``late`` seconds
+    late and every controller tick costs ``tick_cost`` seconds (the GIL, other real-time threads)."""
+
+    def __init__(self, late: float, tick_cost: float) -> None:
+        self.now, self.late, self.tick_cost = 0.0, late, tick_cost
+
+    def clock(self) -> float:
+        return self.now
+
+    def sleep(self, s: float) -> None:
+        self.now += s + self.late
+
+
+@pytest.mark.timeout(30)
+@pytest.mark.parametrize("late_periods, tick_cost_periods", [(0.0, 0.1), (3.0, 0.4), (12.0, 0.6), (40.0, 0.9)])
+def test_the_controller_clock_keeps_real_time_when_its_thread_is_starved(
+    late_periods: float, tick_cost_periods: float
+) -> None:
+    """Clients judge freshness by the controller's timestamp (ticks x dt): it must not drift behind the
+    wall clock however late the thread runs (it ran at 0.9x real time under a 500 Hz host, and the host
+    then held on "robot state stale" for the whole run)."""
+    sim = UR5Sim(HOST, "5.11", seed=1)
+    dt = sim.ctrl.dt
+    fake = _StarvedClock(late_periods * dt, tick_cost_periods * dt)
+    tick = sim.ctrl.tick
+
+    def costly_tick() -> None:
+        tick()
+        fake.now += fake.tick_cost
+
+    sim.ctrl.tick = costly_tick  # type: ignore[method-assign]
+    sim._run(clock=fake.clock, sleep=fake.sleep, cycles=3000)
+    # behind by at most what one pass costs (a late wake-up and its catch-up), never drifting further
+    one_pass = (late_periods * (1.0 + tick_cost_periods) + 2.0) * dt
+    assert fake.now - one_pass <= sim.ctrl.t <= fake.now + dt
+    assert sim.slips == 0
+
+
+@pytest.mark.timeout(30)
+def test_a_stall_longer_than_the_catch_up_limit_slips_the_clock_and_is_counted() -> None:
+    sim = UR5Sim(HOST, "5.11", seed=1)
+    fake = _StarvedClock(0.0, 0.0)
+    stalled = [False]
+
+    def sleep(s: float) -> None:
+        fake.now += s
+        if not stalled[0] and fake.now > 0.5:
+            stalled[0] = True
+            fake.now += 2.0  # the thread did not run for 2 s
+
+    sim._run(clock=fake.clock, sleep=sleep, cycles=1000)
+    assert sim.slips == 1
+    assert sim.ctrl.t == pytest.approx(fake.now - 2.0, abs=6 * sim.ctrl.dt)  # the 2 s were not raced through
