@@ -30,13 +30,13 @@ from hypothesis import strategies as st
 from raess.codec import Codec
 from raess.console.link import send_command
 from raess.replay import decode_log
-from raess.scenarios.operating_room import OperatingRoom, operating_room
+from raess.scenarios.operating_room import MOVING_MM_S, OperatingRoom, operating_room
 from raess.scenarios.world_record import (
     AT_REST_MM_S,
     SLOW_TOLERANCE,
     WorldRecord,
     permit_drop_after,
-    rest_after,
+    rest_after_robot_t,
 )
 
 ROBOT_HOST = "127.0.0.74"
@@ -340,15 +340,20 @@ def test_random_fault_schedules_keep_the_invariants(orr: OperatingRoom, schedule
 @pytest.mark.timeout(60, func_only=True)
 def test_robot_protective_stop_stops_and_is_never_cleared_by_itself(orr: OperatingRoom, catalogue: Catalogue) -> None:
     """The UR5's own protective stop while following: the robot is at rest within the stop's deceleration,
-    the host goes to STOPPED with the robot's reason, and the stop is still there 2 s later."""
+    timed from the stop on the controller's own clock, the host goes to STOPPED with the robot's reason, and
+    the stop is still there 2 s later."""
     orr.start_following()
     time.sleep(3.5)
     t0 = orr.world_t()
+    moving = orr.record().max_speed(t0 - 1.0, t0)
+    assert moving > MOVING_MM_S, f"the robot was not following before the protective stop ({moving:.2f} mm/s)"
     orr.ctl.call("protective_stop")
     time.sleep(2.5)
     rec = orr.record()
     bound = rec.safeguard_stop_time() + 3 * orr.allow.cycle_s  # protective decelerates faster than safeguard
-    rest = rest_after(rec, t0, t0 + 2.4)
+    stops = [t for t in rec.robot_event_times("protective_stop") if t >= rec.robot_time(t0)]
+    assert stops, "the controller recorded no protective stop"
+    rest = rest_after_robot_t(rec, stops[0], stops[0] + 2.4)
     bits = orr.ctl.call("status")["safety_status_bits"]
     stopped = [json.loads(x) for x in (orr.session / "commands.jsonl").read_text().splitlines()
                if '"STOPPED"' in x and "protective" in x]  # fmt: skip

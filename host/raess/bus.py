@@ -340,4 +340,8 @@ class Link:
         """Shut the bus down; calling it again does nothing."""
         if not self._closed:
             self._closed = True
-            self.bus.shutdown()
+            try:
+                self.bus.shutdown()
+            except (can.CanError, OSError) as exc:  # the device vanished (a dead firmware's pty): nothing to close
+                if self.session is not None:
+                    self.session.event("bus_close_failed", error=str(exc))

@@ -188,6 +188,7 @@ cat >"$TMP/guest.sh" <<EOF
 #!/bin/bash
 : >$q_tmp/booted
 . $q_tmp/env.sh
+export RAESS_IN_VM=1  # suites widen reading allowances where emulated Python is ~40x slower
 if ! { modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0; }; then
 	echo "$PROG (vm): could not bring up vcan0 (modprobe vcan / ip link failed)" >&2
 	: >$q_tmp/setup-failed

@@ -172,7 +172,12 @@ class WorldRecord:
 def rest_after(rec: WorldRecord, world_t0: float, world_t1: float, at_rest_mm_s: float = AT_REST_MM_S) -> float:
     """Seconds from world time ``world_t0`` until the TCP is at rest for good (below ``at_rest_mm_s`` up to
     ``world_t1``), on the controller's clock; ``inf`` if it never settles in the window."""
-    m = rec.window(world_t0, world_t1)
+    return rest_after_robot_t(rec, rec.robot_time(world_t0), rec.robot_time(world_t1), at_rest_mm_s)
+
+
+def rest_after_robot_t(rec: WorldRecord, robot_t0: float, robot_t1: float, at_rest_mm_s: float = AT_REST_MM_S) -> float:
+    """:func:`rest_after` from a time on the controller's own clock (a stop the controller recorded)."""
+    m = (rec.robot_t >= robot_t0) & (rec.robot_t <= robot_t1)
     if not m.any():
         return math.inf
     v = rec.speed_mm_s(m)
@@ -182,7 +187,7 @@ def rest_after(rec: WorldRecord, world_t0: float, world_t1: float, at_rest_mm_s:
         return 0.0
     if moving[-1] == len(v) - 1:
         return math.inf
-    return float(t[moving[-1] + 1] - rec.robot_time(world_t0))
+    return float(t[moving[-1] + 1] - robot_t0)
 
 
 def permit_drop_after(rec: WorldRecord, world_t0: float) -> float:
