@@ -12,14 +12,17 @@ high), a dead host (stop after ``firmware.host_timeout_ms``), pedal bounce (one 
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from fault_report import Catalogue
 from raess.bus import Link, Received, open_bus
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
 from raess_sim.simio import Inputs, Outputs, SimIoServer
+from raess_sim.world.pedals import BouncingSwitch
 
 CFG = load_config()
 HOST_TIMEOUT_MS = int(CFG["firmware"]["host_timeout_ms"])
@@ -235,3 +238,31 @@ def test_pedal_bounce_gives_one_press(world: World) -> None:
     presses = {(p["LeftPressCount"] - before["LeftPressCount"]) % 256 for p in pedals}
     assert presses <= {0, 1} and pedals[-1]["LeftPressCount"] == (before["LeftPressCount"] + 1) % 256
     assert pedals[-1]["LeftPressed"] == 1 and pedals[-1]["LeftReleaseCount"] == before["LeftReleaseCount"]
+
+
+@pytest.mark.timeout(120)
+def test_pedal_chatter_without_a_press_gives_no_press(world: World, catalogue: Catalogue) -> None:
+    """A worn or wet switch: the contact chatters for 1 s (the world's chatter model, every contact shorter
+    than the debounce), tick by tick in lockstep -- no press, no release, the pedal reads released throughout.
+    (On the free-running OR a late world or firmware can hold a level past the debounce, which is then,
+    correctly, a press: this is judged where the pin is known every millisecond.)"""
+    debounce_ms = float(CFG["firmware"]["pedal_debounce_ms"])
+    sw = BouncingSwitch(seed=11)
+    world.step(10)
+    before = world.latest("Pedals").signals
+    sw.chatter(world.t / 1000.0, 1.0, debounce_ms - 5.0)
+    levels = []
+    for _ in range(1100):
+        left = sw.pressed_at((world.t + 1) / 1000.0)
+        levels.append(left)
+        world.set_inputs(digital_in=Inputs.with_pedals(left, False).digital_in)
+        world.step()
+    world.read()
+    pedals = [r.signals for r in world.frames if r.name == "Pedals"][1:]
+    pressed = [p for p in pedals if p["LeftPressed"] or p["LeftPressCount"] != before["LeftPressCount"]]
+    toggles = sum(a != b for a, b in itertools.pairwise(levels))
+    catalogue.add("pedal chatter (1 s, contacts < debounce; lockstep)", "no press, no release", None, None,
+                  not pressed and toggles > 50, f"{toggles} contact changes, {len(pressed)} press frames")  # fmt: skip
+    assert toggles > 50, f"the pedal hardly chattered ({toggles} changes)"
+    assert pedals, "no Pedals frame during the chatter"
+    assert not pressed, f"chatter read as a press: {pressed[0]}"

@@ -104,6 +104,7 @@ class ControlLoop:
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
+    _tracker_error: str | None = None
     _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
     _last_mode: Mode | None = None
     _ref_mm: np.ndarray | None = None  # the commanded reference the servo follows (integrated velocity)
@@ -134,7 +135,12 @@ class ControlLoop:
     def _drain_tracker(self) -> None:
         if self.tracker is None:
             return
-        for frame in self.tracker.poll():
+        frames = self.tracker.poll()
+        error = getattr(self.tracker, "error", None)
+        if error is not None and error != self._tracker_error:
+            self._tracker_error = error  # the device vanished or failed: recorded once (the mode says HOLD)
+            self._record({"event": "tracker_error", "error": error})
+        for frame in frames:
             pose = frame.poses.get("instrument")
             if pose is None:
                 continue

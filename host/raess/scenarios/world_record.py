@@ -71,7 +71,8 @@ class Allowances:
     """
 
     pedal_s: float  # left pedal released -> at rest
-    tracker_s: float  # instrument marker hidden -> at rest
+    tracker_s: float  # instrument marker hidden (or the tracker's cable pulled) -> at rest
+    rtde_s: float  # the robot's RTDE connection lost -> at rest (the servo settles on its last target)
     slow_s: float  # force enters eps_L..eps_H -> speed <= V_S
     permit_s: float  # force >= eps_H -> permit low (world record)
     margin_s: float  # the scheduling margin (one firmware.host_timeout_ms)
@@ -108,9 +109,12 @@ class Allowances:
         settle = tau * math.log((v0 - v_s) / ((SLOW_TOLERANCE - 1.0) * v_s))
         slow = cfg["bus"]["timeouts_ms"]["Force"] / 1000.0 + cycle + settle + margin
         permit = cfg["bus"]["timeouts_ms"]["SafetyState"] / 1000.0
+        # RTDE lost: nothing reaches the controller; its servo settles on the last target from V_0 to at rest
+        rtde = robot_state + cycle + tau * math.log(v0 / AT_REST_MM_S) + margin
         return cls(
-            pedal, tracker, slow, permit, margin, cycle, prof["v_slow_mm_s"], prof["eps_low_n"], prof["eps_high_n"]
-        )
+            pedal, tracker, rtde, slow, permit, margin, cycle, prof["v_slow_mm_s"], prof["eps_low_n"],
+            prof["eps_high_n"],
+        )  # fmt: skip
 
 
 class WorldRecord:

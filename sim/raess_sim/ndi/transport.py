@@ -50,6 +50,17 @@ class _Transport:
         self.sim = sim
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        self._silent_until = 0.0  # a pulled cable (fault hook): nothing arrives, nothing goes back
+
+    def disconnect(self, seconds: float) -> None:
+        """The cable is pulled for ``seconds``: requests are lost and nothing is answered."""
+        if not (0.0 < seconds <= 3600.0):
+            raise ValueError(f"disconnect seconds must be in (0, 3600], got {seconds}")
+        self._silent_until = time.monotonic() + seconds
+
+    @property
+    def disconnected(self) -> bool:
+        return time.monotonic() < self._silent_until
 
     def _spawn(self, target: object, *args: object, name: str) -> None:
         thread = threading.Thread(target=target, args=args, name=name, daemon=True)  # type: ignore[arg-type]
@@ -130,7 +141,7 @@ class PtyTransport(_Transport):
                     log.warning("ndi pty: read failed: %s", exc)
                 time.sleep(0.05)
                 continue
-            if not packet:
+            if not packet or self.disconnected:
                 continue
             if packet[0] != 0:  # TIOCPKT status byte
                 if packet[0] & (termios.TIOCPKT_FLUSHREAD | termios.TIOCPKT_FLUSHWRITE):
@@ -217,6 +228,8 @@ class TcpTransport(_Transport):
                 data = conn.recv(4096)
                 if not data:
                     return
+                if self.disconnected:
+                    continue
                 for reply in _respond(session, framer, data):
                     conn.sendall(reply)
         except OSError as exc:

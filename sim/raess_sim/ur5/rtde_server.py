@@ -89,6 +89,14 @@ class RTDEServer:
         self._server.stop()
 
     # --- data out (called by the tick thread after every controller cycle) ---------------------------
+    def drop_clients(self) -> int:
+        """Fault hook: every RTDE connection is cut (a pulled network cable); returns how many were."""
+        with self._lock:
+            clients = [s.client for s in self._sessions]
+        for c in clients:
+            c.close()
+        return len(clients)
+
     def has_subscribers(self) -> bool:
         with self._lock:
             return any(s.started and s.outputs for s in self._sessions)

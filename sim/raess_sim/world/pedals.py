@@ -33,6 +33,17 @@ class BouncingSwitch:
         self._edges = sorted(t + self._rng.uniform(0, burst, size=n))
         self._settle_at = t + burst
 
+    def chatter(self, t: float, seconds: float, max_gap_ms: float) -> None:
+        """Contact chatter without a press (fault hook: a worn or wet switch): the contact toggles for
+        ``seconds`` from t with every contact shorter than ``max_gap_ms``, then rests where it was."""
+        if not (0.0 < seconds <= 60.0 and 0.5 < max_gap_ms <= 1000.0):
+            raise ValueError(f"chatter: seconds in (0, 60] and max_gap_ms in (0.5, 1000], got {seconds}, {max_gap_ms}")
+        gaps = self._rng.uniform(0.5, max_gap_ms, size=int(seconds * 1000.0 / 0.5) + 2) / 1000.0
+        edges = t + np.cumsum(gaps)
+        edges = edges[edges < t + seconds]
+        self._edges = sorted(edges[: len(edges) - len(edges) % 2])  # even: it ends where it started
+        self._settle_at = t + seconds
+
     def pressed_at(self, t: float) -> bool:
         """Electrical contact at time t: the new state, flipped by every bounce edge passed so far."""
         if t >= self._settle_at or not self._edges:

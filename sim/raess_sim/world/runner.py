@@ -162,6 +162,7 @@ class WorldProcess:
             "status": lambda r: {**w.status(), "safety_status_bits": self.ur5.safety_status_bits,
                                  "firmware_alive": bool(self.fw and self.fw.alive)},
             "pedal": lambda r: w.set_pedal(r["which"], bool(r["pressed"])),
+            "pedal_chatter": lambda r: w.chatter_pedal(r["which"], float(r["seconds"]), float(r["max_gap_ms"])),
             "force": lambda r: w.set_extra_force(r.get("newtons")),
             "occlude": lambda r: w.occlude(r["tool"], float(r["seconds"])),
             "jump": lambda r: w.jump(r["tool"], r["mm"], float(r["seconds"])),
@@ -169,8 +170,19 @@ class WorldProcess:
             "point": lambda r: w.point_at(r.get("mm"), float(r.get("seconds", 0.6))),
             "estop": lambda r: self.ur5.trigger_emergency_stop(),
             "protective_stop": lambda r: self.ur5.trigger_protective_stop("world control"),
+            "tracker_disconnect": self._tracker_disconnect,
+            "rtde_drop": self._rtde_drop,
             "shutdown": lambda r: self.stop(),
         }  # fmt: skip
+
+    def _tracker_disconnect(self, r: dict[str, Any]) -> None:
+        seconds = float(r["seconds"])
+        self.tracker.disconnect(seconds)
+        self.world.event("tracker_disconnect", seconds=seconds)
+
+    def _rtde_drop(self, r: dict[str, Any]) -> None:
+        n = self.ur5.rtde.drop_clients()
+        self.world.event("rtde_drop", clients=n)
 
     def run(self) -> int:
         from raess.realtime import try_realtime

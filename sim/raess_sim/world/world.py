@@ -93,6 +93,14 @@ class World:
             sw.set(pressed, self.t)
         self.event("pedal", which=which, pressed=pressed)
 
+    def chatter_pedal(self, which: str, seconds: float, max_gap_ms: float) -> None:
+        sw = {"left": self.left, "right": self.right}.get(which)
+        if sw is None:
+            raise ValueError(f"pedal {which!r}: 'left' or 'right'")
+        with self._lock:
+            sw.chatter(self.t, seconds, max_gap_ms)
+        self.event("pedal_chatter", which=which, seconds=seconds, max_gap_ms=max_gap_ms)
+
     def set_extra_force(self, newtons: list[float] | None) -> None:
         with self._lock:
             self.extra_force_n = None if newtons is None else np.asarray(newtons, float).reshape(3)

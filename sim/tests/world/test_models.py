@@ -111,3 +111,20 @@ def test_adc_round_trip_within_one_count(force: list[float]) -> None:
     f = np.array(force)
     back = adc_to_force(force_to_adc(f, 40.0), 40.0)
     assert np.allclose(back, f, atol=40.0 / 511)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.05, 2.0), st.floats(1.0, 40.0), st.integers(0, 10_000))
+def test_pedal_chatter_never_holds_a_contact_longer_than_its_gap_and_rests_released(
+    seconds: float, max_gap_ms: float, seed: int
+) -> None:
+    sw = BouncingSwitch(seed=seed)
+    sw.chatter(1.0, seconds, max_gap_ms)
+    step = 0.0001
+    levels = np.array([sw.level_at(1.0 + k * step) for k in range(int((seconds + 0.01) / step))])
+    assert levels[-1] == 1  # rests released
+    low = np.concatenate([[0], (levels == 0).astype(int), [0]])
+    starts, ends = np.nonzero(np.diff(low) == 1)[0], np.nonzero(np.diff(low) == -1)[0]
+    assert len(starts) == len(ends)
+    if len(starts):
+        assert (ends - starts).max() * step <= max_gap_ms / 1000.0 + 2 * step  # no contact long enough to count

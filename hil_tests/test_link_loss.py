@@ -1,0 +1,82 @@
+"""Links lost mid-motion (issue 7 fault catalogue): the tracker's cable pulled, the robot's RTDE connection cut.
+
+Each runs on its own simulated OR (world, native firmware, host), as the loss leaves that host without the
+device (it holds, and is not reconnected: see the catalogue note), while following the wander hand. The
+safe reaction is judged on the world's own record: the TCP at rest within the allowance, the host's mode
+and reason recorded, no stop of the firmware (nothing else is wrong).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from fault_report import Catalogue
+from raess.scenarios.operating_room import MOVING_MM_S, OperatingRoom, operating_room
+from raess.scenarios.world_record import AT_REST_MM_S, rest_after
+
+HOSTS = {"tracker": "127.0.0.61", "rtde": "127.0.0.62"}
+
+
+@pytest.fixture
+def orr(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[OperatingRoom]:
+    with operating_room(tmp_path, HOSTS[request.param]) as room:
+        yield room
+
+
+def modes(orr: OperatingRoom, after: float) -> list[dict]:
+    recs = [json.loads(x) for x in (orr.session / "commands.jsonl").read_text().splitlines() if '"event"' in x]
+    return [r for r in recs if r["t"] >= after and r["event"] in ("mode", "tracker_error")]
+
+
+def following_then(orr: OperatingRoom, call: str, **kw: object) -> tuple[float, float]:
+    """Follow for 3 s, then the fault; returns (world t, host monotonic t) of the fault."""
+    orr.start_following()
+    time.sleep(3.0)
+    t0 = orr.world_t()
+    moving = orr.record().max_speed(t0 - 1.0, t0)
+    assert moving > MOVING_MM_S, f"the robot was not following before the fault ({moving:.2f} mm/s)"
+    mono = time.monotonic()
+    orr.ctl.call(call, **kw)
+    return t0, mono
+
+
+@pytest.mark.timeout(120, func_only=True)
+@pytest.mark.parametrize("orr", ["tracker"], indirect=True)
+def test_tracker_cable_pulled_holds_at_rest(orr: OperatingRoom, catalogue: Catalogue) -> None:
+    t0, mono = following_then(orr, "tracker_disconnect", seconds=2.0)
+    time.sleep(2.5)
+    rec = orr.record()
+    a = orr.allow.tracker_s
+    rest = rest_after(rec, t0, t0 + 2.0)
+    v = rec.max_speed(t0 + a, t0 + 2.0)
+    held = [m for m in modes(orr, mono) if m.get("mode") == "HOLD" and "instrument" in m.get("reason", "")]
+    status = orr.ctl.call("status")
+    catalogue.add("tracker disconnected (cable, 2 s)", "hold: TCP at rest; no stop", rest, a,
+                  v < AT_REST_MM_S and bool(held), f"host: {held[0]['reason'] if held else 'no HOLD'}")  # fmt: skip
+    assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s with the tracker disconnected (from {a * 1000:.0f} ms)"
+    assert held, "the host recorded no HOLD for the lost tracker"
+    assert status["permit"] and status["safety_status_bits"] == 1, f"a stop where a hold was due: {status}"
+
+
+@pytest.mark.timeout(120, func_only=True)
+@pytest.mark.parametrize("orr", ["rtde"], indirect=True)
+def test_rtde_connection_lost_holds_at_rest(orr: OperatingRoom, catalogue: Catalogue) -> None:
+    t0, mono = following_then(orr, "rtde_drop")
+    time.sleep(2.5)
+    rec = orr.record()
+    a = orr.allow.rtde_s
+    rest = rest_after(rec, t0, t0 + 2.0)
+    v = rec.max_speed(t0 + a, t0 + 2.0)
+    held = [m for m in modes(orr, mono) if m.get("reason") == "robot state stale"]
+    drops = rec.events("rtde_drop")
+    cut = drops[-1]["clients"] if drops else 0
+    catalogue.add("RTDE connection lost", "hold (robot state stale): TCP at rest", rest, a,
+                  v < AT_REST_MM_S and bool(held), f"{cut} connections cut")  # fmt: skip
+    assert cut >= 2, f"the world cut fewer RTDE connections than the host holds (receive, control): {drops}"
+    assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s with RTDE lost (from {a * 1000:.0f} ms)"
+    assert held, "the host recorded no HOLD on the stale robot state"
+    assert orr.ctl.call("status")["permit"], "the firmware stopped although only the robot link was lost"
