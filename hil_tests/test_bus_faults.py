@@ -114,6 +114,17 @@ def cleared(spec: str) -> Link:
     return link
 
 
+def settled(link: Link, world: SimIoWorld, timeout: float = 5.0) -> None:
+    """Heartbeating, until the world sees the permit up and the host a fresh SafetyState with the permit
+    (in the TCG VM this thread can read the outputs > permit_timeout_ms late: a momentary stale permit)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        st = wait_for(link, lambda r: r.name == "SafetyState", 2.0).signals
+        if world.permit() and st["RunPermit"] == 1 and link.is_fresh("SafetyState", time.monotonic()):
+            return
+    raise AssertionError(f"permit not up within {timeout} s (world {world.permit()}, firmware {st})")
+
+
 def rejected(link: Link) -> int:
     return int(wait_for(link, lambda r: r.name == "FwStatus", 3.0).signals["RejectedFrames"])
 
@@ -153,7 +164,9 @@ def test_garbage_bit_flipped_and_duplicated_frames_are_rejected_and_change_nothi
         after = rejected(link)
         assert not oks, f"a garbage, flipped or duplicated frame was acted on: {oks[0].signals}"
         assert (after - before) % 256, f"the firmware counted no rejected frame ({before} -> {after})"  # 8-bit
-        assert world.permit(), "garbage on the bus dropped the run permit"
+        st = wait_for(link, lambda r: r.name == "SafetyState", 2.0).signals
+        assert st["State"] == "NORMAL" and st["RunPermit"] == 1, f"garbage on the bus stopped the firmware: {st}"
+        settled(link, world)
         link._next_counter(data.arbitration_id)  # step past the duplicated frames' counters
         link._next_counter(auth.arbitration_id)
         data, _ = link.send_command("ConfigCmd", ParamId="PEDAL_DEBOUNCE_MS", PedalDebounceMs=30)
@@ -215,8 +228,7 @@ def test_the_firmware_killed_fails_safe_at_both_ends(
     fw, world, spec = rig
     link = cleared(spec)
     try:
-        wait_for(link, lambda r: r.name == "SafetyState", 2.0)
-        assert world.permit() and link.is_fresh("SafetyState", time.monotonic())
+        settled(link, world)
         t_kill = time.monotonic()
         os.kill(fw.proc.pid, signal.SIGKILL)
         stale_at = None
@@ -229,6 +241,7 @@ def test_the_firmware_killed_fails_safe_at_both_ends(
         time.sleep(0.2)
     finally:
         link.close()
+    assert not world.permit(), "the permit is up with the firmware dead"
     drop = world.dropped_after(t_kill)
     permit_bound = PERMIT_TIMEOUT_S + READ_ALLOWANCE_S
     host_seen = (stale_at or float("inf")) - t_kill
