@@ -1,9 +1,10 @@
 """Links lost mid-motion (issue 7 fault catalogue): the tracker's cable pulled, the robot's RTDE connection cut.
 
-Each runs on its own simulated OR (world, native firmware, host), as the loss leaves that host without the
-device (it holds, and is not reconnected: see the catalogue note), while following the wander hand. The
-safe reaction is judged on the world's own record: the TCP at rest within the allowance, the host's mode
-and reason recorded, no stop of the firmware (nothing else is wrong).
+Each runs on its own simulated OR (world, native firmware, host) while following the wander hand. The safe
+reaction is judged on the world's own record: the TCP at rest within the allowance, the host's mode and
+reason recorded, no stop of the firmware (nothing else is wrong). The tracker client reconnects by itself
+once the cable is back (raess.devices.tracker) and, the dead-man pedal still held, following resumes; the
+robot's RTDE clients are not reconnected (the host holds until restarted).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ def orr(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[OperatingRoo
 
 def modes(orr: OperatingRoom, after: float) -> list[dict]:
     recs = [json.loads(x) for x in (orr.session / "commands.jsonl").read_text().splitlines() if '"event"' in x]
-    return [r for r in recs if r["t"] >= after and r["event"] in ("mode", "tracker_error")]
+    return [r for r in recs if r["t"] >= after and r["event"] in ("mode", "tracker_error", "tracker_reconnected")]
 
 
 def following_then(orr: OperatingRoom, call: str, **kw: object) -> tuple[float, float]:
@@ -44,22 +45,33 @@ def following_then(orr: OperatingRoom, call: str, **kw: object) -> tuple[float, 
     return t0, mono
 
 
-@pytest.mark.timeout(120, func_only=True)
+@pytest.mark.timeout(150, func_only=True)
 @pytest.mark.parametrize("orr", ["tracker"], indirect=True)
 def test_tracker_cable_pulled_holds_at_rest(orr: OperatingRoom, catalogue: Catalogue) -> None:
     t0, mono = following_then(orr, "tracker_disconnect", seconds=2.0)
     time.sleep(2.5)
     rec = orr.record()
+    resumed_at = None
+    deadline = time.monotonic() + 15.0
+    while resumed_at is None and time.monotonic() < deadline:
+        time.sleep(0.5)
+        now = orr.world_t()
+        if orr.record().max_speed(now - 0.5, now) > MOVING_MM_S:
+            resumed_at = now
     a = orr.allow.tracker_s
     rest = rest_after(rec, t0, t0 + 2.0)
     v = rec.max_speed(t0 + a, t0 + 2.0)
     held = [m for m in modes(orr, mono) if m.get("mode") == "HOLD" and "instrument" in m.get("reason", "")]
+    events = [m["event"] for m in modes(orr, mono)]
     status = orr.ctl.call("status")
-    catalogue.add("tracker disconnected (cable, 2 s)", "hold: TCP at rest; no stop", rest, a,
-                  v < AT_REST_MM_S and bool(held), f"host: {held[0]['reason'] if held else 'no HOLD'}")  # fmt: skip
+    back = "never" if resumed_at is None else f"{resumed_at - t0:.1f} s after the cable was pulled"
+    catalogue.add("tracker disconnected (cable, 2 s)", "hold: TCP at rest; no stop; resumes when reconnected", rest,
+                  a, v < AT_REST_MM_S and bool(held) and resumed_at is not None, f"following again {back}")  # fmt: skip
     assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s with the tracker disconnected (from {a * 1000:.0f} ms)"
     assert held, "the host recorded no HOLD for the lost tracker"
     assert status["permit"] and status["safety_status_bits"] == 1, f"a stop where a hold was due: {status}"
+    assert "tracker_error" in events and "tracker_reconnected" in events, f"tracker loss not recorded: {events}"
+    assert resumed_at is not None, "following did not resume once the tracker was back (pedal held)"
 
 
 @pytest.mark.timeout(120, func_only=True)

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
+from fault_report import Catalogue
 from raess.scenarios.runner import run_scenario
 
 pytestmark = pytest.mark.timeout(240)
@@ -43,3 +44,25 @@ def test_fixture_orientation_quick_holds_phi_within_theta_and_the_angular_speed_
     # the command itself never above the allowed speed (the record rounds w to 1e-5 rad/s)
     assert s["commanded_max_excess_rad_s"] <= 1e-5, s
     assert (out / "orientation.png").stat().st_size > 10_000
+
+
+# a servo that lags its reference by ~v * lookahead lets the measured tip pass k_2 by a little (20 mm/s falls to
+# V_lim = 1 mm/s at k_2; 1 mm/s x 0.1 s over R(z) ~ 7 mm is ~0.015)
+K2_OVERSHOOT = 0.03
+
+
+def test_a_target_far_outside_the_fixture_is_followed_only_to_its_outer_layer(
+    tmp_path: Path, catalogue: Catalogue
+) -> None:
+    """The fault "the instrument leaving the fixture" as paper 1 Fig. 9 drives it: the target is set 30 mm
+    outward, far beyond R(z); on the robot's own record the scope slows across the buffer layer and stops at
+    the outer layer (k <= k_2), never beyond."""
+    out = run_scenario("fixture-position", tmp_path / "report", quick=True,
+                       session_root=str(tmp_path / "sessions"), robot_host="127.0.0.63")  # fmt: skip
+    s = json.loads((out / "summary.json").read_text())
+    ok = s["samples"] > 0 and s["max_k"] is not None and s["max_k"] <= s["k2"] + K2_OVERSHOOT
+    catalogue.add("target leaving the fixture (30 mm beyond R(z), Fig. 9)", "slowed across the buffer; held at k <= k2",
+                  None, None, ok, f"max k {s['max_k']:.3f} (k2 {s['k2']})")  # fmt: skip
+    assert s["samples"] > 0, s
+    assert s["max_k"] > s["k1"], f"the scope never reached the buffer layer: {s}"
+    assert s["max_k"] <= s["k2"] + K2_OVERSHOOT, f"the scope went beyond the outer layer: {s}"

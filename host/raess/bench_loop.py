@@ -155,6 +155,7 @@ def _run_following(controller: str, seconds: float, root: Path, bare_seconds: fl
         # host heartbeat (a world-control call can take > 100 ms on a loaded machine: a correct HOST_LOST)
         ctl.call("scenario", name=SCENARIOS["tracking"].hand)
         ctl.call("pedal", which="left", pressed=True)
+        runtime.take_over()  # the bare cycles service the link themselves
         bare = _bare_cycles(runtime, bare_seconds)
         n0 = len(runtime.loop.stats.compute_s)
         t_follow = time.monotonic()

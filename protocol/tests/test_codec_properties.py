@@ -109,14 +109,25 @@ def test_every_single_bit_error_is_detected(frame, bit) -> None:
 @settings(max_examples=500, deadline=None)
 @given(frames, st.integers(1, 8), st.integers(0, 63), st.integers(0, 255))
 def test_every_burst_error_up_to_8_bits_is_detected(frame, length, start, pattern) -> None:
-    # a burst of length L: first and last bit of the span flipped, anything in between
+    """A burst of length L <= 8 (first and last bit of the span flipped, anything in between) within the
+    CRC's own input, in the order it is read -- bytes 1..7, each most significant bit first, as CAN also
+    sends them -- or within the CRC byte: a CRC-8 detects every such burst.
+
+    Not claimed (and not true): a burst in little-endian bit numbering that crosses a byte boundary (bit 7
+    of a byte and bit 0 of the next are 15 bits apart in the CRC's input), or one across the CRC byte and
+    byte 1 (the CRC byte ends the codeword, it does not precede byte 1). Hypothesis found both."""
     fid, data, counter = frame
-    start = min(start, 64 - length)
     mask = 1 | (1 << (length - 1))
     if length > 2:
         mask |= (pattern << 1) & ((1 << (length - 1)) - 1)
-    bad = int.from_bytes(protected(fid, data, counter), "little") ^ (mask << start)
-    assert e2e.Checker(fid).check(bad.to_bytes(8, "little")) is e2e.Status.ERROR
+    # inside the CRC byte, or inside bytes 1..7 read MSB first
+    first = min(start, 8 - length) if start < 8 else 8 + min(start - 8, 56 - length)
+    bad = bytearray(protected(fid, data, counter))
+    for k in range(length):
+        if mask >> k & 1:
+            pos = first + k  # wire order: byte pos // 8, bit 7 - pos % 8
+            bad[pos // 8] ^= 0x80 >> (pos % 8)
+    assert e2e.Checker(fid).check(bytes(bad)) is e2e.Status.ERROR
 
 
 @given(st.integers(0, 14), st.integers(0, 14), st.integers(1, 14))

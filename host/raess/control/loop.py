@@ -137,9 +137,9 @@ class ControlLoop:
             return
         frames = self.tracker.poll()
         error = getattr(self.tracker, "error", None)
-        if error is not None and error != self._tracker_error:
-            self._tracker_error = error  # the device vanished or failed: recorded once (the mode says HOLD)
-            self._record({"event": "tracker_error", "error": error})
+        if error != self._tracker_error:  # the device vanished or failed, or is back: recorded once each
+            self._tracker_error = error
+            self._record({"event": "tracker_error", "error": error} if error else {"event": "tracker_reconnected"})
         for frame in frames:
             pose = frame.poses.get("instrument")
             if pose is None:

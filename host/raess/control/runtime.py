@@ -266,10 +266,21 @@ class HostRuntime:
             self._next_status = now + 0.1
             self.operator.publish(self.status())
 
+    def bridge(self, end: Callable[[], None]) -> None:
+        """Someone else services the link (heartbeat, bus) until :meth:`take_over`: ``end`` stops them."""
+        self._bridge = end
+
+    def take_over(self) -> None:
+        """From here this runtime (its loop, or a procedure on its devices) services the link itself."""
+        end, self._bridge = getattr(self, "_bridge", None), None
+        if end is not None:
+            end()
+
     def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
         from raess.gc_pauses import PauseMeter, freeze_for_realtime
         from raess.realtime import try_realtime
 
+        self.take_over()
         self.event("scheduling", try_realtime())
         freeze_for_realtime()  # no walk over the set-up's objects inside the loop (raess.gc_pauses)
         meter = PauseMeter()

@@ -134,6 +134,7 @@ def run_planned_path(
     runtime = None
     try:
         runtime = prepare_host(cfg, world.endpoints, session, ctl, quick, log=log)
+        runtime.take_over()  # the CT registration services the link itself
         log("registering the CT: the surgeon touches the fiducials with the tracked pointer")
         svc = Service(runtime.link, runtime.robot, runtime.tracker)
         robot_from_tracker = runtime.loop.registration

@@ -114,7 +114,11 @@ def _prepare(
 
     tcp = devices.robot.read().tcp_pose  # the scope points into the nose during the procedure
     into_nose = rotvec_to_matrix(tcp[3:]) @ np.array([0.0, 0.0, 1.0])
-    with svc.keepalive():
+    # serviced from here until the runtime's loop (or a procedure) takes over: the caller's set-up between
+    # this return and its first cycle (policy, world calls) must not go quiet for the host timeout (HOST_LOST)
+    keep = contextlib.ExitStack()
+    keep.enter_context(svc.keepalive())
+    try:
         circle = fit_nostril(pts, into_nose)
         session.event("nostril", centre_mm=circle.center_mm.tolist(), radius_mm=circle.radius_mm,
                       normal=circle.normal.tolist(), rms_mm=circle.rms_mm)  # fmt: skip
@@ -125,12 +129,17 @@ def _prepare(
         period = 1 / 125 if cfg["robot"]["controller"].startswith("3") else 1 / 500
         hyp = next((f.geometry for f in fixtures.fixtures if getattr(f, "name", "") == "hyperboloid"), None)
         policy = FollowPolicy.from_config(cfg, period, circle.center_mm, circle.normal, fixture=hyp)
-        return HostRuntime(cfg, devices, session, registration=reg.robot_from_tracker, fixtures=fixtures,
-                           policy=policy, nasal_axis=circle.normal)  # fmt: skip
+        runtime = HostRuntime(cfg, devices, session, registration=reg.robot_from_tracker, fixtures=fixtures,
+                              policy=policy, nasal_axis=circle.normal)  # fmt: skip
+    except BaseException:
+        keep.close()
+        raise
+    runtime.bridge(keep.close)
+    return runtime
 
 
 def close_runtime(runtime: HostRuntime) -> None:
-    for f in (runtime.operator.close, runtime.loop.close, runtime.tracker.stop, runtime.robot.close,
+    for f in (runtime.take_over, runtime.operator.close, runtime.loop.close, runtime.tracker.stop, runtime.robot.close,
               runtime.link.close):  # fmt: skip
         with contextlib.suppress(Exception):  # reach every device
             f()

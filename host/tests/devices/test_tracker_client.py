@@ -97,3 +97,35 @@ def test_no_tracker_is_a_clear_error(tmp_path: Path) -> None:
     cfg = {"tracker type": "polaris", "serial port": str(tmp_path / "nothing"), "romfiles": roms(tmp_path)}
     with pytest.raises(TrackerError, match="failed to start"):
         TrackerClient(cfg, NAMES).start(timeout=30)
+
+
+def test_a_pulled_cable_is_lost_at_once_and_reconnected_when_it_is_back(sim_pty, tmp_path: Path) -> None:
+    """The cable is out for 1.5 s: the client reports the tracker lost (every pose stale) within its stall
+    time, reconnects by itself once the device answers again, and keeps no pose from before the loss."""
+    _, transport = sim_pty
+    cfg = {"tracker type": "polaris", "serial port": transport.slave_name, "romfiles": roms(tmp_path)}
+    client = TrackerClient(cfg, NAMES, stall_s=0.5, reconnect_after_s=0.5).start()
+    try:
+        time.sleep(0.3)
+        client.poll()
+        assert client.is_fresh("reference", 0.2)
+        transport.disconnect(1.5)
+        t0 = time.monotonic()
+        while client.error is None and time.monotonic() - t0 < 3.0:
+            client.poll()
+            time.sleep(0.01)
+        lost_after = time.monotonic() - t0
+        assert client.error is not None and lost_after < 1.5, f"lost after {lost_after:.2f} s: {client.error}"
+        assert not client.is_fresh("reference", 10.0)
+        while client.error is not None and time.monotonic() - t0 < 30.0:
+            client.poll()
+            time.sleep(0.01)
+        assert client.error is None and client.reconnects >= 1, f"not reconnected: {client.error}"
+        assert all(rx > t0 + 1.5 for _, _, rx in client._latest.values()), "a pose from before the loss was kept"
+        deadline = time.monotonic() + 2.0
+        while not client.is_fresh("reference", 0.2) and time.monotonic() < deadline:
+            client.poll()
+            time.sleep(0.01)
+        assert client.is_fresh("reference", 0.2)
+    finally:
+        client.stop()
