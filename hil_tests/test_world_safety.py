@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import pytest
+from fault_report import Catalogue
 from raess.bus import Link, Received, open_bus
 from raess.config import load_config
 from raess_sim.world.control import ControlClient
@@ -41,7 +42,7 @@ def events(path: Path) -> list[dict]:
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
 
 
-def test_host_killed_while_force_rises_the_firmware_stops_the_robot(tmp_path: Path) -> None:
+def test_host_killed_while_force_rises_the_firmware_stops_the_robot(tmp_path: Path, catalogue: Catalogue) -> None:
     eps_high = load_config().profile(load_config().default_profile_index)["eps_high_n"]
     world, ep = start_world(tmp_path / "world", "127.0.0.12")
     host = subprocess.Popen([sys.executable, str(HERE / "host_driver.py"), str(tmp_path / "world" / "endpoints.json")],
@@ -89,6 +90,8 @@ def test_host_killed_while_force_rises_the_firmware_stops_the_robot(tmp_path: Pa
     permit_off = [e for e in ev if e["kind"] == "permit" and e["value"] is False and e["t"] >= crossing["t"] - 0.05]
     assert permit_off, "the world never saw the permit drop"
     reaction = permit_off[0]["t"] - crossing["t"]
+    catalogue.add("host killed mid-motion while the force rises", "firmware FORCE_HIGH stop on its own; permit low;"
+                  " UR5 safeguard stop, at rest", reaction, 0.05, reaction < 0.05)  # fmt: skip
     assert reaction < 0.05, f"permit dropped {reaction * 1000:.1f} ms after the force crossed eps_H"
     # the robot's own record: a safeguard stop, and at rest afterwards
     robot_ev = events(run / "robot" / "ur5_events.jsonl")
