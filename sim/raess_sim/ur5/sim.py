@@ -157,7 +157,8 @@ class UR5Sim:
             delay = next_t - clock()
             if delay > 0:
                 sleep(delay)
-            elif delay < -period:  # a period or more behind: catch up without publishing the backlog
+            elif delay < -5 * period:  # far behind: catch up without publishing the backlog (a real controller
+                # publishes every cycle; skipping only past 5 periods keeps the stream gap-free under ordinary jitter)
                 self.overruns += 1
                 behind = int(-delay / period)
                 if behind * period > self.MAX_CATCH_UP_S:

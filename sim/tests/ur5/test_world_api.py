@@ -79,7 +79,7 @@ def test_the_controller_clock_keeps_real_time_when_its_thread_is_starved(
     sim.ctrl.tick = costly_tick  # type: ignore[method-assign]
     sim._run(clock=fake.clock, sleep=fake.sleep, cycles=3000)
     # behind by at most what one pass costs (a late wake-up and its catch-up), never drifting further
-    one_pass = (late_periods * (1.0 + tick_cost_periods) + 2.0) * dt
+    one_pass = (late_periods * (1.0 + tick_cost_periods) + 6.0) * dt  # + the 5-period catch-up threshold
     assert fake.now - one_pass <= sim.ctrl.t <= fake.now + dt
     assert sim.slips == 0
 
