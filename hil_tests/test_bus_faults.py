@@ -154,7 +154,8 @@ def test_garbage_bit_flipped_and_duplicated_frames_are_rejected_and_change_nothi
             else:  # duplicates, byte for byte
                 link.bus.send(data)
                 link.bus.send(auth)
-            wait_for(link, lambda r: True, 0.5) if i % 10 == 0 else None  # keep the heartbeat going
+            if i % 10 == 0:
+                wait_for(link, lambda r: True, 0.5)  # keep the heartbeat going
         t_end = time.monotonic() + 1.0
         oks = []
         while time.monotonic() < t_end:
