@@ -12,6 +12,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from raess.bench_cycle import bench_cycle
 from raess.bench_loop import bench_loop, bench_tracking_error
 from raess.bench_reactions import bench_reactions
 
@@ -173,6 +174,7 @@ BENCHES: dict[str, Callable[[], list[str]]] = {
     "codec": bench_codec,
     "config-rtt": bench_config_rtt,
     "rtde": bench_rtde,
+    "cycle": bench_cycle,  # issue 5: the loop's own compute, without the OR around it (raess.bench_cycle)
     "loop": bench_loop,  # issue 5 "Budgets" (raess.bench_loop)
     "reactions": bench_reactions,  # issue 7 "Budgets" (raess.bench_reactions)
     "tracking-error": bench_tracking_error,

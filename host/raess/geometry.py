@@ -11,20 +11,39 @@ import math
 import numpy as np
 
 
+def norm3(v: np.ndarray) -> float:
+    """The length of a 3-vector. ``np.linalg.norm`` spends ~1.7 us per call on dispatch (measured here), and
+    the control loop takes ~35 lengths a cycle at 500 Hz (``raess bench cycle``)."""
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+    return math.hypot(x, y, z)
+
+
+def finite3(v: np.ndarray) -> bool:
+    """Every component of a 3-vector is finite (``np.all(np.isfinite(v))`` costs ~5 us per call here)."""
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+    return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+
+
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The cross product of two 3-vectors (``np.cross`` costs ~10 us of broadcasting machinery per call)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def rotvec_to_matrix(rv: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: a UR [rx, ry, rz] rotation vector -> rotation matrix."""
-    rv = np.asarray(rv, float)
-    theta = math.sqrt(float(rv @ rv))
+    """Rodrigues' formula: a UR [rx, ry, rz] rotation vector -> rotation matrix (written out in scalars:
+    the loop converts twice a cycle, and the matrix form cost ~10 us of numpy calls each)."""
+    x, y, z = (float(v) for v in np.asarray(rv, float).reshape(3))
+    theta = math.sqrt(x * x + y * y + z * z)
     if theta < 1e-12:
         return np.eye(3)
-    k = rv / theta
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(theta) * kx + (1 - math.cos(theta)) * (kx @ kx)
+    x, y, z = x / theta, y / theta, z / theta
+    s, c = math.sin(theta), math.cos(theta)
+    t = 1.0 - c
+    return np.array([
+        [c + t * x * x, t * x * y - s * z, t * x * z + s * y],
+        [t * x * y + s * z, c + t * y * y, t * y * z - s * x],
+        [t * x * z - s * y, t * y * z + s * x, c + t * z * z],
+    ])  # fmt: skip
 
 
 def matrix_to_rotvec(r: np.ndarray) -> np.ndarray:

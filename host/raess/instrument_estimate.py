@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from raess.geometry import norm3
+
 G_MM_S2 = np.array([0.0, 0.0, -9806.65])  # gravity in the robot base frame (z up)
 
 
@@ -70,7 +72,7 @@ class InstrumentEstimate:
     def add_position(self, t: float, p_mm: np.ndarray) -> None:
         """A tracker position of the instrument tip (robot frame, mm) measured at time t (s)."""
         p = np.asarray(p_mm, float).reshape(3)
-        if self._initialised and float(np.linalg.norm(p - self.position(t))) > self.gate_mm:
+        if self._initialised and norm3(p - self.position(t)) > self.gate_mm:
             self._run += 1
             if self._run < self.release_frames:
                 self.rejected += 1

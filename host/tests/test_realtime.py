@@ -55,3 +55,34 @@ def test_scheduling_restored_undoes_a_real_time_switch_inside() -> None:
         return inside, os.sched_getscheduler(0)
 
     assert _in_thread(body) == (os.SCHED_FIFO, os.SCHED_OTHER)
+
+
+class _SpinningControl:
+    """ur-rtde's control interface as the loop meets it: each command spins until the controller is ready."""
+
+    def __init__(self) -> None:
+        self.policies: list[int] = []
+
+    def _command(self, *args: object) -> bool:
+        self.policies.append(os.sched_getscheduler(0))
+        return True
+
+    servoL = servoStop = stopL = _command
+
+
+def test_robot_commands_spin_at_normal_priority_and_the_loop_gets_its_priority_back() -> None:
+    from raess.devices.robot import RobotClient
+
+    robot = object.__new__(RobotClient)  # no controller needed: the commands go to the spinning stand-in
+    robot.control = _SpinningControl()
+
+    def body() -> tuple[int, int]:
+        assert try_realtime(3) == "SCHED_FIFO priority 3"
+        robot.servo_l([0.1, -0.4, 0.3, 0.0, 3.1, 0.0], 0.002)
+        robot.hold()
+        robot.stop_linear()
+        return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+
+    assert _in_thread(body) == (os.SCHED_FIFO, 3)
+    # a spin at SCHED_FIFO starves the (normal-priority) simulated controller it waits for: HOST_LOST
+    assert robot.control.policies == [os.SCHED_OTHER] * 3

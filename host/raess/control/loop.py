@@ -24,7 +24,7 @@ from raess.control.cleaning import LensCleaning
 from raess.control.modes import Mode, Situation, decide
 from raess.devices.robot import RobotState, describe_safety
 from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
-from raess.geometry import matrix_to_rotvec, rotvec_to_matrix
+from raess.geometry import matrix_to_rotvec, norm3, rotvec_to_matrix
 from raess.host_clock import host_uptime_ms
 from raess.instrument_estimate import InstrumentEstimate
 from raess.session import Session
@@ -210,7 +210,7 @@ class ControlLoop:
         tip = robot.tcp_mm
         axis = self._scope_axis(robot)
         moving = mode in (Mode.FOLLOW, Mode.CLEANING)
-        if not moving or self._ref_mm is None or np.linalg.norm(self._ref_mm - tip) > self.max_ref_lead_mm:
+        if not moving or self._ref_mm is None or norm3(self._ref_mm - tip) > self.max_ref_lead_mm:
             self._ref_mm = tip.copy()  # (re)engage from where the robot is, never from a stale reference
             self._ref_rot = None
         ref = self._ref_mm
@@ -248,7 +248,7 @@ class ControlLoop:
             v = self.cleaning.velocity(ref, self.period, ev.limit.speed_mm_s)
         if mode in (Mode.FOLLOW, Mode.CLEANING):
             v = self.fixtures.constrain(state, self.fixtures.constrain(ref_state, v))
-            speed = float(np.linalg.norm(v))
+            speed = norm3(v)
             if speed > ev.limit.speed_mm_s > 0:
                 v = v * (ev.limit.speed_mm_s / speed)
             elif ev.limit.speed_mm_s <= 0:
@@ -343,4 +343,4 @@ class ControlLoop:
 
 
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
-    return float(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1.0, 1.0)))
+    return float(np.arccos(np.clip(a @ b / (norm3(a) * norm3(b)), -1.0, 1.0)))

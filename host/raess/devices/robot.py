@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from raess.freshness import SenderClock
+from raess.realtime import normal_priority
 
 # RTDE safety_status_bits (PROTOCOLS.md)
 NORMAL, REDUCED, PROTECTIVE, RECOVERY, SAFEGUARD = 1 << 0, 1 << 1, 1 << 2, 1 << 3, 1 << 4
@@ -85,15 +86,21 @@ class RobotClient:
         return self._sender.age(self._last.robot_time_s, self.clock() if now is None else now)
 
     def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> bool:
-        """servoL towards ``pose`` ([m, rotvec]); the return value says nothing about stops (read the bits)."""
-        return bool(self.control.servoL(list(map(float, pose)), 0.0, 0.0, dt, lookahead, gain))
+        """servoL towards ``pose`` ([m, rotvec]); the return value says nothing about stops (read the bits).
+        ur-rtde spins until the controller is ready for the command: not at real-time priority
+        (:func:`raess.realtime.normal_priority`)."""
+        target = list(map(float, pose))
+        with normal_priority():
+            return bool(self.control.servoL(target, 0.0, 0.0, dt, lookahead, gain))
 
     def hold(self) -> None:
         """Stop servoing with a controlled deceleration (the safe command when anything is stale)."""
-        self.control.servoStop(2.0)
+        with normal_priority():
+            self.control.servoStop(2.0)
 
     def stop_linear(self, deceleration: float = 2.0) -> None:
-        self.control.stopL(deceleration)
+        with normal_priority():
+            self.control.stopL(deceleration)
 
     def close(self) -> None:
         for f in (self.control.stopScript, self.control.disconnect, self.receive.disconnect):

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from raess.geometry import finite3, norm3
+
 
 @dataclass(frozen=True)
 class ApproachLaw:
@@ -65,18 +67,18 @@ def approach_velocity(
     ``min(v_max, allowed)``."""
     law = law or ApproachLaw()
     e = np.asarray(error_mm, float).reshape(-1)
-    if e.shape != (3,) or not np.all(np.isfinite(e)):
+    if e.shape != (3,) or not finite3(e):
         raise ValueError(f"approach law: error must be a finite 3-vector, got {np.asarray(error_mm).tolist()}")
-    d = float(np.linalg.norm(e))
+    d = norm3(e)
     if feedforward_mm_s is None:
         s = approach_speed(d, dt_s, allowed_mm_s, law)
         return e * (s / d) if s > 0 else np.zeros(3)
     ff = np.asarray(feedforward_mm_s, float).reshape(-1)
-    if ff.shape != (3,) or not np.all(np.isfinite(ff)):
+    if ff.shape != (3,) or not finite3(ff):
         raise ValueError(f"approach law: feed-forward must be a finite 3-vector, got {ff.tolist()}")
     approach_speed(0.0, dt_s, allowed_mm_s, law)  # the same checks of dt and the allowed speed
     cap = min(law.v_max_mm_s, allowed_mm_s)
     fb = e * (-math.expm1(-dt_s / law.time_constant_s) / dt_s) if d > law.tolerance_mm else np.zeros(3)
     v = ff + fb
-    speed = float(np.linalg.norm(v))
+    speed = norm3(v)
     return v * (cap / speed) if speed > cap else v

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from raess.geometry import finite3, norm3
+
 
 class Decision(StrEnum):
     TRACK = "track"
@@ -56,12 +58,12 @@ class BandPassGate:
     def step(self, position_mm: Any) -> tuple[Decision, np.ndarray]:
         """(decision, the instrument position to track) for a new sample."""
         p = np.asarray(position_mm, float).reshape(-1)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        if p.shape != (3,) or not finite3(p):
             raise ValueError(f"dead zone: position must be a finite 3-vector, got {np.asarray(position_mm).tolist()}")
         if self.held_mm is None:
             self.held_mm = p.copy()
             return Decision.TRACK, p.copy()
-        d = band_pass(float(np.linalg.norm(p - self.held_mm)), self.low_mm, self.high_mm)
+        d = band_pass(norm3(p - self.held_mm), self.low_mm, self.high_mm)
         if d is Decision.TRACK:
             self.held_mm = p.copy()
         return d, self.held_mm.copy()

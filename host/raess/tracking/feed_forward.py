@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from raess.geometry import finite3
+
 DEFAULT_CUTOFF_HZ = 4.0
 DEFAULT_TRACKER_LATENCY_S = 0.03
 
@@ -52,7 +54,7 @@ class VelocityLowPass:
 
     def step(self, v_mm_s: Any, dt_s: float) -> np.ndarray:
         v = np.asarray(v_mm_s, float).reshape(3)
-        if not np.all(np.isfinite(v)):
+        if not finite3(v):
             raise ValueError(f"velocity low-pass: input must be finite, got {v.tolist()}")
         if self._s1 is None or self._s2 is None:
             self._s1, self._s2 = v.copy(), v.copy()

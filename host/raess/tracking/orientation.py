@@ -23,12 +23,12 @@ import numpy as np
 
 from raess.fixtures.base import EndoscopeState
 from raess.fixtures.projection import project_to_cone
-from raess.geometry import cross
+from raess.geometry import cross, norm3
 
 
 def unit(v: Any) -> np.ndarray:
     a = np.asarray(v, float).reshape(3)
-    n = float(np.linalg.norm(a))
+    n = norm3(a)
     if not (math.isfinite(n) and n > 1e-12):
         raise ValueError(f"orientation: need a finite non-zero 3-vector, got {a.tolist()}")
     return a / n
@@ -39,7 +39,7 @@ def rotation_between(a: Any, b: Any) -> np.ndarray:
     a, b = unit(a), unit(b)
     c = float(np.clip(a @ b, -1.0, 1.0))
     w = cross(a, b)
-    s = float(np.linalg.norm(w))
+    s = norm3(w)
     angle = math.atan2(s, c)
     if s < 1e-12:
         if c > 0:
@@ -53,7 +53,7 @@ def clamp_to_cone(axis: Any, cone_axis: Any, max_angle_rad: float) -> np.ndarray
     """``axis`` turned towards ``cone_axis`` until it is within ``max_angle_rad`` of it (unchanged if inside)."""
     a, n = unit(axis), unit(cone_axis)
     r = rotation_between(n, a)
-    angle = float(np.linalg.norm(r))
+    angle = norm3(r)
     if angle <= max_angle_rad:
         return a
     from raess.geometry import rotvec_to_matrix
@@ -73,7 +73,7 @@ def angular_velocity(current_axis: Any, desired_axis: Any, dt_s: float, allowed_
     """The exponential approach law on the axis angle (as :func:`raess.tracking.approach.approach_speed`),
     saturated at ``allowed_rad_s``."""
     r = rotation_between(current_axis, desired_axis)
-    angle = float(np.linalg.norm(r))
+    angle = norm3(r)
     if angle <= tolerance_rad or allowed_rad_s <= 0:
         return np.zeros(3)
     speed = min(angle * -math.expm1(-dt_s / tau_s) / dt_s, allowed_rad_s)
@@ -87,5 +87,5 @@ def constrain_angular(fixture: Any, state: EndoscopeState, omega: Any, allowed_r
     w = np.asarray(omega, float).reshape(3)
     if fixture is not None:
         w = project_to_cone(w, fixture.violated_rotation_gradients(state))
-    n = float(np.linalg.norm(w))
+    n = norm3(w)
     return w * (allowed_rad_s / n) if n > allowed_rad_s else w

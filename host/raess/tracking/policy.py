@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from raess.fixtures.hyperboloid import HyperboloidGeometry
+from raess.geometry import norm3
 from raess.tracking.approach import ApproachLaw, approach_velocity
 from raess.tracking.dead_zone import BandPassGate, Decision
 from raess.tracking.feed_forward import FeedForward, VelocityLowPass
@@ -117,7 +118,7 @@ class FollowPolicy:
             return held  # hover exactly at the held point
         v = self._velocity
         ahead = v * self._since_track_s  # continue the tracking motion between hover-point updates ...
-        n = float(np.linalg.norm(ahead))
+        n = norm3(ahead)
         if n > self.gate.low_mm:  # ... within the dead zone's ball around the hover point
             ahead *= self.gate.low_mm / n
         self._ff = v.copy()
@@ -147,7 +148,7 @@ class FollowPolicy:
             return target
         z = g.height(target)
         radial = target - g.center_mm - z * g.normal
-        r, r_max = float(np.linalg.norm(radial)), self.fixture_k * g.radius_at(z)
+        r, r_max = norm3(radial), self.fixture_k * g.radius_at(z)
         return target if r <= r_max else target - radial * (1.0 - r_max / r)
 
     def velocity(self, error_mm: np.ndarray, allowed_mm_s: float) -> np.ndarray:

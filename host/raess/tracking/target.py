@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from raess.geometry import cross
+from raess.geometry import cross, finite3, norm3
 
 TABLE3_DISTANCES_MM = (5.0, 10.0, 15.0)
 TABLE3_ANGLES_DEG = (30.0, 45.0, 60.0)
@@ -64,14 +64,14 @@ class TrackingTarget:
 
 def _vec(x: Any, name: str) -> np.ndarray:
     v = np.asarray(x, float).reshape(-1)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
+    if v.shape != (3,) or not finite3(v):
         raise TargetError(f"{name} must be a finite 3-vector, got {np.asarray(x).tolist()}")
     return v
 
 
 def _unit(x: Any, name: str) -> np.ndarray:
     v = _vec(x, name)
-    n = float(np.linalg.norm(v))
+    n = norm3(v)
     if n < 1e-9:
         raise TargetError(f"{name} must be non-zero")
     return v / n
@@ -83,20 +83,20 @@ def target_pose(strategy: Strategy, instrument_tip_mm: Any, instrument_axis: Any
     u = _unit(instrument_axis, "instrument_axis")
     r = _unit(reference_dir, "reference_dir")
     w = r - (r @ u) * u
-    if np.linalg.norm(w) < math.sin(math.radians(MIN_REFERENCE_ANGLE_DEG)):
+    if norm3(w) < math.sin(math.radians(MIN_REFERENCE_ANGLE_DEG)):
         raise TargetError(
             f"reference_dir is within {MIN_REFERENCE_ANGLE_DEG} deg of the instrument axis: no azimuth; "
             "use another reference (e.g. toward_axis_reference)"
         )
-    w /= np.linalg.norm(w)
+    w /= norm3(w)
     th = math.radians(strategy.theta_ie_deg)
     offset = strategy.d_ie_mm * (-math.cos(th) * u + math.sin(th) * w)
     E = p_i + offset
     z = -offset / strategy.d_ie_mm
     x = w - (w @ z) * z
-    if np.linalg.norm(x) < 1e-9:  # theta_IE = 90 deg: w is the view axis itself
+    if norm3(x) < 1e-9:  # theta_IE = 90 deg: w is the view axis itself
         x = u - (u @ z) * z
-    x /= np.linalg.norm(x)
+    x /= norm3(x)
     pose = np.eye(4)
     pose[:3, 0], pose[:3, 1], pose[:3, 2], pose[:3, 3] = x, cross(z, x), z, E
     return TrackingTarget(E, z, pose)
@@ -107,9 +107,9 @@ def hold_azimuth_reference(instrument_tip_mm: Any, instrument_axis: Any, endosco
     d = _vec(endoscope_tip_mm, "endoscope_tip_mm") - _vec(instrument_tip_mm, "instrument_tip_mm")
     u = _unit(instrument_axis, "instrument_axis")
     perp = d - (d @ u) * u
-    if np.linalg.norm(perp) < 1e-3:
+    if norm3(perp) < 1e-3:
         raise TargetError("the endoscope tip is on the instrument's axis: its azimuth is undefined")
-    return perp / np.linalg.norm(perp)
+    return perp / norm3(perp)
 
 
 def toward_axis_reference(instrument_tip_mm: Any, axis_point_mm: Any, axis_dir: Any) -> np.ndarray:
@@ -118,6 +118,6 @@ def toward_axis_reference(instrument_tip_mm: Any, axis_point_mm: Any, axis_dir: 
     n = _unit(axis_dir, "axis_dir")
     q = _vec(axis_point_mm, "axis_point_mm") - p_i
     perp = q - (q @ n) * n
-    if np.linalg.norm(perp) < 1e-3:
+    if norm3(perp) < 1e-3:
         raise TargetError("the instrument tip is on the nasal axis: no direction towards it")
-    return perp / np.linalg.norm(perp)
+    return perp / norm3(perp)
