@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable
 
 import pytest
@@ -57,8 +58,8 @@ def test_scheduling_restored_undoes_a_real_time_switch_inside() -> None:
     assert _in_thread(body) == (os.SCHED_FIFO, os.SCHED_OTHER)
 
 
-class _SpinningControl:
-    """ur-rtde's control interface as the loop meets it: each command spins until the controller is ready."""
+class _Control:
+    """ur-rtde's control interface as the loop meets it; records the policy each command runs at."""
 
     def __init__(self) -> None:
         self.policies: list[int] = []
@@ -67,22 +68,25 @@ class _SpinningControl:
         self.policies.append(os.sched_getscheduler(0))
         return True
 
-    servoL = servoStop = stopL = _command
+    servoL = servoStop = stopL = stopScript = disconnect = _command
 
 
-def test_robot_commands_spin_at_normal_priority_and_the_loop_gets_its_priority_back() -> None:
+def test_robot_commands_run_at_normal_priority_while_the_loop_stays_real_time() -> None:
     from raess.devices.robot import RobotClient
 
-    robot = object.__new__(RobotClient)  # no controller needed: the commands go to the spinning stand-in
-    robot.control = _SpinningControl()
+    control = _Control()
 
     def body() -> tuple[int, int]:
         assert try_realtime(3) == "SCHED_FIFO priority 3"
-        robot.servo_l([0.1, -0.4, 0.3, 0.0, 3.1, 0.0], 0.002)
+        robot = RobotClient("test", interfaces=(object(), control))  # its command thread starts here
+        robot.servo_l([0.1, -0.4, 0.3, 0.0, 3.1, 0.0], 0.05)  # posted
+        deadline = time.monotonic() + 5
+        while not control.policies and time.monotonic() < deadline:
+            time.sleep(0.001)
         robot.hold()
         robot.stop_linear()
         return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
 
     assert _in_thread(body) == (os.SCHED_FIFO, 3)
-    # a spin at SCHED_FIFO starves the (normal-priority) simulated controller it waits for: HOST_LOST
-    assert robot.control.policies == [os.SCHED_OTHER] * 3
+    # ur-rtde spins until the controller is ready: at SCHED_FIFO it starved the simulated controller (HOST_LOST)
+    assert control.policies == [os.SCHED_OTHER] * 3

@@ -28,7 +28,7 @@ from raess.geometry import matrix_to_rotvec, norm3, rotvec_to_matrix
 from raess.host_clock import host_uptime_ms
 from raess.instrument_estimate import InstrumentEstimate
 from raess.session import Session
-from raess.tracking.orientation import angular_allowed, angular_velocity, constrain_angular
+from raess.tracking.orientation import angular_allowed, angular_velocity, constrain_angular, rotation_between
 
 
 class TargetPolicy(Protocol):
@@ -62,6 +62,9 @@ class RobotPort(Protocol):
 class TrackerPort(Protocol):
     def poll(self) -> list[Any]: ...
     def is_fresh(self, name: str, timeout_s: float, now: float | None = None) -> bool: ...
+
+
+ROBOT_COMMAND_STALL_S = 0.1  # a robot command running this long is recorded (a lost link spins up to 3 s)
 
 
 @dataclass
@@ -104,6 +107,8 @@ class ControlLoop:
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
+    _robot_stalled: bool = False
+    _robot_error: str | None = None
     _tracker_error: str | None = None
     _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
     _last_mode: Mode | None = None
@@ -282,6 +287,15 @@ class ControlLoop:
             t_servo = self.clock() - t_servo
             self._holding = True
             self._record({"cmd": "hold", "reason": reason})
+        stalled = float(getattr(self.robot, "command_stalled_s", 0.0))  # raess.devices.command_thread
+        if (stalled > ROBOT_COMMAND_STALL_S) != self._robot_stalled:  # recorded once each way
+            self._robot_stalled = not self._robot_stalled
+            self._record({"event": "robot_command_stalled", "seconds": round(stalled, 3)} if self._robot_stalled
+                         else {"event": "robot_command_returned"})  # fmt: skip
+        error = getattr(self.robot, "command_error", None)
+        if error != self._robot_error:
+            self._robot_error = error
+            self._record({"event": "robot_command_error", "error": error})
         t_end = self.clock()
         compute = t_end - t_start
         self.stats.cycles += 1
@@ -306,7 +320,17 @@ class ControlLoop:
     ) -> tuple[np.ndarray, float]:  # fmt: skip
         """Angular velocity towards ``desired``: the exponential law, at most the allowed speed made angular
         (V / L), beyond k_2 only rotation that reduces the violated ratios (judged at the reference and the
-        measured axis, as the tip)."""
+        measured axis, as the tip).
+
+        The allowed speed is also judged one lead further on (the reference axis turned on by its lead over
+        the measured one): the servo's motion is a lagged average of the reference's, so the robot still
+        turns at the speeds allowed a lead back while the reference already slows -- measured on the
+        fixture-orientation run as an angular speed ~0.01 rad/s above the law early in the buffer layer."""
+        lead = rotation_between(state.axis, ref_axis)
+        if norm3(lead) > 1e-6:
+            ahead_axis = rotvec_to_matrix(lead) @ ref_axis
+            ahead = EndoscopeState(ref_state.tip_mm, ahead_axis, ref_state.velocity_mm_s)
+            allowed_mm_s = min(allowed_mm_s, self.fixtures.evaluate(ahead).limit.speed_mm_s)
         allowed = angular_allowed(allowed_mm_s, float(self.cfg["endoscope"]["length_mm"]))
         w = angular_velocity(ref_axis, desired, self.period, allowed, self.orientation_tau_s)
         hyperboloid = next((f for f in self.fixtures.fixtures if getattr(f, "name", "") == "hyperboloid"), None)

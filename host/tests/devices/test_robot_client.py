@@ -46,7 +46,8 @@ def test_a_dropped_permit_shows_in_the_bits_though_servol_returns_true(rig) -> N
         time.sleep(0.01)
     st = client.read()
     assert st.stopped and "safeguard stop" in describe_safety(st.safety_bits)
-    assert client.servo_l(st.tcp_pose, 0.008) is True  # ur-rtde cannot tell: the bits can
+    # ur-rtde itself cannot tell (the client posts its servoL and returns nothing); the bits can
+    assert client.control.servoL(list(map(float, st.tcp_pose)), 0.0, 0.0, 0.008, 0.1, 300.0) is True
     sim.feed_permit(True, 0.005)
 
 
