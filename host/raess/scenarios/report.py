@@ -55,6 +55,19 @@ def _follow_windows(world_events: list[dict[str, Any]]) -> list[tuple[float, flo
     return wins
 
 
+def instrument_axis(world: Path, nostril: dict[str, Any]) -> np.ndarray:
+    """The instrument's shaft direction: the world's own (its shaft lies along the true nasal axis,
+    ``scene_truth.json``), else -- a session without a simulated world -- the host's nostril fit. Not the
+    fit when the truth is there: the fit's normal is itself an estimate (measured up to 5 deg off), and a
+    tilt in the plane of the scope's offset moves the ideal tip by D_IE x tilt (0.87 mm at 10 mm, 5 deg),
+    which would be charged to the tracking."""
+    truth = world / "scene_truth.json"
+    if truth.exists():
+        with contextlib.suppress(KeyError, ValueError):
+            return np.asarray(json.loads(truth.read_text())["nasal_axis"], float)
+    return np.asarray(nostril["normal"], float)
+
+
 def tracking_errors(session: Path) -> tuple[np.ndarray, np.ndarray]:
     """(times, per-axis error vectors in mm) of the scope tip against its ideal position."""
     cfg = load_config()
@@ -64,7 +77,7 @@ def tracking_errors(session: Path) -> tuple[np.ndarray, np.ndarray]:
     nostril = next((e for e in _events(session / "events.jsonl") if e.get("kind") == "nostril"), None)
     if not wins or nostril is None:
         raise ReportError(f"{session}: no following window or no nostril fit recorded")
-    axis = np.asarray(nostril["normal"], float)  # instrument shaft along the nasal axis
+    axis = instrument_axis(world, nostril)
     ts, errs = [], []
     with open(world / "world.csv") as f:
         for row in csv.DictReader(f):
