@@ -60,6 +60,7 @@ class LoopRun:
     latency_s: np.ndarray  # tracker frame -> first servoL using it
     frame_period_s: float
     modes: dict[str, float]  # share of the following run's time per mode (and reason), from the loop record
+    worst: list[dict]  # the slowest cycles' deadline-miss records (where their time went), slowest first
 
 
 def _bare_cycles(runtime, seconds: float) -> np.ndarray:
@@ -102,6 +103,18 @@ def frame_latencies(commands: Path, frame0_monotonic: float, frame_rate_hz: floa
         seen.add(frame)
         out.append(rec["t"] - (frame0_monotonic + frame / frame_rate_hz))
     return np.array(out)
+
+
+def worst_cycles(commands: Path, t0: float, t1: float, n: int = 3) -> list[dict]:
+    """The ``n`` slowest cycles in [t0, t1] (loop clock), from the loop's deadline-miss records."""
+    misses = []
+    for line in commands.read_text().splitlines():
+        if '"deadline_miss"' in line:
+            with contextlib.suppress(json.JSONDecodeError):
+                rec = json.loads(line)
+                if t0 <= rec["t"] <= t1:
+                    misses.append(rec)
+    return sorted(misses, key=lambda r: -r["compute_s"])[:n]
 
 
 def mode_shares(commands: Path, t0: float, t1: float) -> dict[str, float]:
@@ -178,7 +191,9 @@ def _run_following(controller: str, seconds: float, root: Path, bare_seconds: fl
     trk = cfg["tracker"]
     lat = frame_latencies(commands, world.endpoints["tracker"]["frame0_monotonic"], trk["frame_rate_hz"])
     modes = mode_shares(commands, t_follow, t_end)
-    return LoopRun(controller, period, seconds, compute, following, bare, lat, 1.0 / trk["pose_rate_hz"], modes)
+    worst = worst_cycles(commands, t_follow, t_end)
+    return LoopRun(controller, period, seconds, compute, following, bare, lat, 1.0 / trk["pose_rate_hz"], modes,
+                   worst)  # fmt: skip
 
 
 def _ms(x: float) -> str:
@@ -199,6 +214,11 @@ def loop_lines(r: LoopRun) -> list[str]:
         f"ratio p99 / bare cycle p99 {_ms(b99)} (read + drain + heartbeat + servoL, p50 {_ms(b50)}): "
         f"{p99 / b99:.2f}",
     ]
+    if r.worst:
+        out.append(
+            f"loop {rate} Hz: slowest cycles (phases in ms) "
+            + "; ".join(f"{w['compute_s'] * 1e3:.1f} ms {w['phases_ms']}" for w in r.worst)
+        )
     held = {k: v for k, v in r.modes.items() if not k.startswith("FOLLOW")}
     if held:
         out.append(
