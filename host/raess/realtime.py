@@ -41,9 +41,16 @@ def normal_scheduling() -> None:
 
 
 @contextlib.contextmanager
-def unprivileged_children() -> Iterator[None]:
-    """Start processes inside this block: they begin on SCHED_OTHER whatever the calling thread runs at
-    (a child inherits its parent thread's policy at fork; the thread gets its own policy back on exit)."""
+def normal_priority() -> Iterator[None]:
+    """Run the block on SCHED_OTHER if the calling thread is real-time; its own policy is back on exit.
+
+    For waits the loop cannot avoid that spin instead of sleeping: ur-rtde's ``servoL`` / ``servoStop`` loop
+    without a pause until the controller reports ready for the next command. At SCHED_FIFO that spin owns
+    its core, so a normal-priority thread that must run for the wait to end -- the simulated controller on
+    this machine -- waits for it: measured on the simulated OR at 500 Hz, servoL calls of 20-127 ms and a
+    firmware HOST_LOST (no heartbeat meanwhile). A real controller is another computer, so there the spin
+    only wastes the core; on SCHED_OTHER it shares it.
+    """
     if not hasattr(os, "sched_getscheduler"):
         yield
         return
@@ -61,6 +68,12 @@ def unprivileged_children() -> Iterator[None]:
     finally:
         with contextlib.suppress(OSError):
             os.sched_setscheduler(0, policy, param)
+
+
+def unprivileged_children() -> contextlib.AbstractContextManager[None]:
+    """Start processes inside this block: they begin on SCHED_OTHER whatever the calling thread runs at
+    (a child inherits its parent thread's policy at fork; the thread gets its own policy back on exit)."""
+    return normal_priority()
 
 
 @contextlib.contextmanager

@@ -7,7 +7,6 @@ import os
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable
 
 import pytest
@@ -78,11 +77,8 @@ def test_robot_commands_run_at_normal_priority_while_the_loop_stays_real_time() 
 
     def body() -> tuple[int, int]:
         assert try_realtime(3) == "SCHED_FIFO priority 3"
-        robot = RobotClient("test", interfaces=(object(), control))  # its command thread starts here
-        robot.servo_l([0.1, -0.4, 0.3, 0.0, 3.1, 0.0], 0.05)  # posted
-        deadline = time.monotonic() + 5
-        while not control.policies and time.monotonic() < deadline:
-            time.sleep(0.001)
+        robot = RobotClient("test", interfaces=(object(), control))
+        robot.servo_l([0.1, -0.4, 0.3, 0.0, 3.1, 0.0], 0.002)
         robot.hold()
         robot.stop_linear()
         return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority

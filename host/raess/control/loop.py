@@ -64,9 +64,6 @@ class TrackerPort(Protocol):
     def is_fresh(self, name: str, timeout_s: float, now: float | None = None) -> bool: ...
 
 
-ROBOT_COMMAND_STALL_S = 0.1  # a robot command running this long is recorded (a lost link spins up to 3 s)
-
-
 @dataclass
 class Operator:
     """What the console asks for (never a substitute for the pedal)."""
@@ -107,8 +104,7 @@ class ControlLoop:
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
-    _robot_stalled: bool = False
-    _robot_error: str | None = None
+    _hold_deferred: bool = False  # a hold not sent while the robot link is silent (see cycle)
     _tracker_error: str | None = None
     _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
     _last_mode: Mode | None = None
@@ -273,7 +269,7 @@ class ControlLoop:
                 pose, self.period, self.cfg["robot"]["servo_lookahead_s"], self.cfg["robot"]["servo_gain"]
             )
             t_servo = self.clock() - t_servo
-            self._holding = False
+            self._holding = self._hold_deferred = False
             self._record({"cmd": "servoL", "pose": pose.round(6).tolist(), "v_mm_s": v.round(3).tolist(),
                           "allowed": ev.limit.speed_mm_s, "by": ev.limit.source, "layer": ev.limit.layer,
                           "tip": tip.round(3).tolist(),
@@ -281,21 +277,20 @@ class ControlLoop:
                           "target": None if target is None else np.round(target, 3).tolist(),
                           "instrument": None if instrument is None else np.round(instrument, 3).tolist(),
                           **orient})  # fmt: skip
+        elif not self._holding and not sit.robot_fresh:
+            # the robot link is silent: a servoStop would spin in ur-rtde until the controller answers, up
+            # to its 3 s timeout, and the firmware would stop with HOST_LOST meanwhile (a CI run). Nothing
+            # is sent; the controller's servo keeps the last target, one cycle's step ahead, so the robot
+            # comes to rest there. The hold goes out once the link is back, if the loop still holds.
+            if not self._hold_deferred:
+                self._hold_deferred = True
+                self._record({"cmd": "hold_deferred", "reason": reason})
         elif not self._holding:
             t_servo = self.clock()
             self.robot.hold()
             t_servo = self.clock() - t_servo
-            self._holding = True
+            self._holding, self._hold_deferred = True, False
             self._record({"cmd": "hold", "reason": reason})
-        stalled = float(getattr(self.robot, "command_stalled_s", 0.0))  # raess.devices.command_thread
-        if (stalled > ROBOT_COMMAND_STALL_S) != self._robot_stalled:  # recorded once each way
-            self._robot_stalled = not self._robot_stalled
-            self._record({"event": "robot_command_stalled", "seconds": round(stalled, 3)} if self._robot_stalled
-                         else {"event": "robot_command_returned"})  # fmt: skip
-        error = getattr(self.robot, "command_error", None)
-        if error != self._robot_error:
-            self._robot_error = error
-            self._record({"event": "robot_command_error", "error": error})
         t_end = self.clock()
         compute = t_end - t_start
         self.stats.cycles += 1

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from raess.devices.command_thread import CommandThread
 from raess.freshness import SenderClock
+from raess.realtime import normal_priority
 
 # RTDE safety_status_bits (PROTOCOLS.md)
 NORMAL, REDUCED, PROTECTIVE, RECOVERY, SAFEGUARD = 1 << 0, 1 << 1, 1 << 2, 1 << 3, 1 << 4
@@ -52,10 +52,10 @@ class RobotState:
 
 
 class RobotClient:
-    """Reads on the caller's thread; commands on :class:`raess.devices.command_thread.CommandThread` (servoL
-    posted, the stops waited for at most a cycle, ``dt`` of the last servoL), so a spinning ur-rtde call
-    never stalls the loop.
-    ``interfaces``: (receive, control) objects in place of ur-rtde's, for tests."""
+    """ur-rtde's two interfaces, called on the caller's thread. A second Python thread for the commands was
+    tried: on the normal scheduler it held the GIL while preempted, and the real-time loop waited for it
+    (CI runs with 70-120 ms host stalls and HOST_LOST). ``interfaces``: (receive, control) objects in place
+    of ur-rtde's, for tests."""
 
     def __init__(
         self, host: str, frequency_hz: float = -1.0, *, clock: Any = time.monotonic,
@@ -71,8 +71,6 @@ class RobotClient:
         self.receive, self.control = interfaces
         self._sender = SenderClock()
         self._last: RobotState | None = None
-        self._commands = CommandThread(f"robot-commands-{host}")
-        self._wait_s = 0.008  # a cycle at 125 Hz until the first servoL says the period
 
     def read(self) -> RobotState:
         r = self.receive
@@ -96,39 +94,24 @@ class RobotClient:
             return float("inf")
         return self._sender.age(self._last.robot_time_s, self.clock() if now is None else now)
 
-    def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> None:
-        """servoL towards ``pose`` ([m, rotvec]), posted to the command thread: it is sent at once, or when the
-        command before it has returned, unless a newer command replaces it first. Whether the robot moves
-        is read from its state and bits, never from a return value (module docstring)."""
+    def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> bool:
+        """servoL towards ``pose`` ([m, rotvec]); the return value says nothing about stops (read the bits).
+        ur-rtde spins until the controller is ready for the command: not at real-time priority
+        (:func:`raess.realtime.normal_priority`)."""
         target = list(map(float, pose))
-        self._wait_s = dt
-        self._commands.call(lambda: self.control.servoL(target, 0.0, 0.0, dt, lookahead, gain), 0.0)
+        with normal_priority():
+            return bool(self.control.servoL(target, 0.0, 0.0, dt, lookahead, gain))
 
     def hold(self) -> None:
         """Stop servoing with a controlled deceleration (the safe command when anything is stale)."""
-        self._commands.call(lambda: self.control.servoStop(2.0), self._wait_s)
+        with normal_priority():
+            self.control.servoStop(2.0)
 
     def stop_linear(self, deceleration: float = 2.0) -> None:
-        self._commands.call(lambda: self.control.stopL(deceleration), self._wait_s)
-
-    @property
-    def command_stalled_s(self) -> float:
-        """How long the robot command now running has run (0 when none is): a lost link spins up to 3 s."""
-        return self._commands.busy_s()
-
-    @property
-    def command_error(self) -> str | None:
-        """The newest error a robot command raised (None if none has)."""
-        return self._commands.last_error
+        with normal_priority():
+            self.control.stopL(deceleration)
 
     def close(self) -> None:
-        def disconnect() -> None:
-            for f in (self.control.stopScript, self.control.disconnect):
-                with contextlib.suppress(RuntimeError):
-                    f()
-
-        with contextlib.suppress(RuntimeError):  # after a command still spinning (ur-rtde's 3 s timeout)
-            self._commands.call(disconnect, 5.0)
-        self._commands.close()
-        with contextlib.suppress(RuntimeError):
-            self.receive.disconnect()
+        for f in (self.control.stopScript, self.control.disconnect, self.receive.disconnect):
+            with contextlib.suppress(RuntimeError):
+                f()

@@ -140,14 +140,18 @@ def run_planned_path(
         robot_from_tracker = runtime.loop.registration
         reg = register_ct(svc, robot_from_tracker, FIDUCIALS_CT_MM,
                           lambda i, p: ctl.call("point", mm=apply(T_true, p)[0].tolist()))  # fmt: skip
-        with svc.keepalive():
-            ctl.call("point", mm=apply(T_true, REST_CT_MM)[0].tolist())
-            reg.save(session.dir / "ct_registration.json")
-            plan_mm = np.asarray(json.loads((session.dir / "plan" / "path.json").read_text())["path"]["mm"])
-            err = registration_error(reg.T_robot_ct, T_true, plan_mm)
-            session.event("ct_registration", fre_mm=reg.fre_mm, residuals_mm=reg.residuals_mm,
-                          tre_expected_max_mm=float(reg.tre_mm(plan_mm).max()), error_vs_world=err,
-                          fiducials=len(reg.fiducials_ct_mm))  # fmt: skip
+        # serviced from here until the runtime's loop takes over (its first run): a gap between the end of a
+        # keepalive and the loop's first cycle went quiet for 119 ms once (a HOST_LOST before execution)
+        keep = contextlib.ExitStack()
+        keep.enter_context(svc.keepalive())
+        runtime.bridge(keep.close)
+        ctl.call("point", mm=apply(T_true, REST_CT_MM)[0].tolist())
+        reg.save(session.dir / "ct_registration.json")
+        plan_mm = np.asarray(json.loads((session.dir / "plan" / "path.json").read_text())["path"]["mm"])
+        err = registration_error(reg.T_robot_ct, T_true, plan_mm)
+        session.event("ct_registration", fre_mm=reg.fre_mm, residuals_mm=reg.residuals_mm,
+                      tre_expected_max_mm=float(reg.tre_mm(plan_mm).max()), error_vs_world=err,
+                      fiducials=len(reg.fiducials_ct_mm))  # fmt: skip
         log(f"CT registration FRE {reg.fre_mm:.3f} mm; error on the path vs the world: max {err['max_mm']:.3f} mm")
         runtime.paths.ct_registration = reg.T_robot_ct
         bad = _call_while_running(runtime, "load_path", 20.0, file=str(session.dir / "no-such-path.json"))

@@ -38,12 +38,13 @@ class FakeRobot:
     bits: int = NORMAL
     servo: list[np.ndarray] = field(default_factory=list)
     holds: int = 0
+    silent: bool = False  # the robot link lost: its state no longer arrives
 
     def read(self) -> RobotState:
         return RobotState(self.tcp.copy(), np.zeros(6), np.zeros(6), self.bits, self.clock.t, self.clock.t)
 
     def age(self, now: float | None = None) -> float:
-        return 0.0
+        return 10.0 if self.silent else 0.0
 
     def servo_l(self, pose, dt, lookahead=0.1, gain=300.0) -> bool:
         self.servo.append(np.asarray(pose))
@@ -152,6 +153,31 @@ def test_stale_firmware_holds(rig) -> None:
     assert loop.mode is Mode.FOLLOW
     run(loop, fw, clock, 8, silent=True)  # 64 ms without SafetyState (> 50 ms timeout)
     assert loop.mode is Mode.HOLD and "stale" in loop.reason
+
+
+def test_a_silent_robot_link_holds_without_a_command_that_would_spin(rig) -> None:
+    """ur-rtde's servoStop spins until the controller answers (up to 3 s): on a lost link the loop would stop
+    with it, heartbeat included, and the firmware would stop with HOST_LOST (a CI run). The hold is deferred
+    until the link is back; the heartbeat goes on."""
+    loop, fw, robot, _, clock = rig
+    records: list[str] = []
+    loop._record = lambda rec: records.append(rec.get("cmd") or rec.get("event"))  # type: ignore[method-assign]
+    run(loop, fw, clock, 10)
+    assert loop.mode is Mode.FOLLOW
+    robot.silent = True
+    n, holds = len(robot.servo), robot.holds
+    heartbeats = 0
+    for _ in range(20):
+        run(loop, fw, clock, 1)
+        while (rx := fw.poll(0.0)) is not None:
+            heartbeats += getattr(rx, "name", "") == "HostHeartbeat"
+    assert loop.mode is Mode.HOLD and loop.reason == "robot state stale"
+    assert robot.holds == holds and len(robot.servo) == n  # nothing sent into the silent link
+    assert records.count("hold_deferred") == 1
+    assert heartbeats >= 5  # 50 Hz over 160 ms: the firmware keeps hearing the host
+    robot.silent = False
+    run(loop, fw, clock, 1, left=0)  # the link is back; the pedal released: the hold goes out now
+    assert loop.mode is Mode.HOLD and robot.holds == holds + 1
 
 
 def test_tracker_loss_and_robot_stop(rig) -> None:

@@ -15,6 +15,7 @@ from raess_sim.ur5.process import UR5SimProcess
 from .helpers import RawRTDE, dashboard
 
 HOST = "127.0.0.24"
+FUZZ_HOST = "127.0.0.26"  # the dashboard fuzz's own controller (below)
 
 
 @pytest.fixture(scope="module")
@@ -23,8 +24,17 @@ def sim() -> Iterator[UR5SimProcess]:
         yield s
 
 
-def _blast(port: int, data: bytes) -> None:
-    with socket.create_connection((HOST, port), timeout=1.0) as s:
+@pytest.fixture(scope="module")
+def fuzzed_sim() -> Iterator[UR5SimProcess]:
+    """Fuzzed dashboard lines may be valid commands: Hypothesis draws text from the literals of the code under
+    test, so "power off" (dashboard.py) does come up (a CI run: the shared simulator then said POWER_OFF to
+    the tests that expect RUNNING). Those lines go to a controller of their own."""
+    with UR5SimProcess(FUZZ_HOST, "3.15") as s:
+        yield s
+
+
+def _blast(port: int, data: bytes, host: str = HOST) -> None:
+    with socket.create_connection((host, port), timeout=1.0) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # vanish with a RST
         try:
             s.sendall(data)
@@ -65,8 +75,9 @@ def test_fuzzed_rtde_input_never_crashes(sim: UR5SimProcess, data: list[bytes]) 
 @pytest.mark.timeout(120)
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(hs.lists(hs.one_of(hs.text(max_size=80), hs.binary(max_size=80).map(lambda b: b.decode("latin-1"))), max_size=5))
-def test_fuzzed_dashboard_lines_never_crash(sim: UR5SimProcess, lines: list[str]) -> None:
-    _blast(29999, "".join(line.replace("\n", " ") + "\n" for line in lines).encode("utf-8", "replace"))
+def test_fuzzed_dashboard_lines_never_crash(fuzzed_sim: UR5SimProcess, lines: list[str]) -> None:
+    _blast(29999, "".join(line.replace("\n", " ") + "\n" for line in lines).encode("utf-8", "replace"), FUZZ_HOST)
+    assert dashboard(FUZZ_HOST, ["robotmode"])[1].startswith("Robotmode: ")  # it still answers
 
 
 @pytest.mark.timeout(30)
