@@ -11,16 +11,22 @@ import math
 import numpy as np
 
 
+def xyz(v: np.ndarray) -> tuple[float, float, float]:
+    """A 3-vector as three Python floats: the loop's per-cycle geometry works in scalars, where numpy's
+    per-call overhead on 3-vectors was most of the cost (``raess bench cycle``)."""
+    x, y, z = v.tolist() if isinstance(v, np.ndarray) else (float(c) for c in v)
+    return x, y, z
+
+
 def norm3(v: np.ndarray) -> float:
     """The length of a 3-vector. ``np.linalg.norm`` spends ~1.7 us per call on dispatch (measured here), and
     the control loop takes ~35 lengths a cycle at 500 Hz (``raess bench cycle``)."""
-    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
-    return math.hypot(x, y, z)
+    return math.hypot(*xyz(v))
 
 
 def finite3(v: np.ndarray) -> bool:
     """Every component of a 3-vector is finite (``np.all(np.isfinite(v))`` costs ~5 us per call here)."""
-    x, y, z = v.tolist() if isinstance(v, np.ndarray) else v
+    x, y, z = xyz(v)
     return math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
 
 

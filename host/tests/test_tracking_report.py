@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from raess.config import load_config
-from raess.scenarios.report import tracking_errors
+from raess.scenarios.report import ReportError, tracking_errors
 from raess.tracking.target import hold_azimuth_reference, strategy_from_config, target_pose
 
 pytestmark = pytest.mark.timeout(30)
@@ -49,3 +49,10 @@ def test_without_a_simulated_world_the_fit_is_what_there_is(tmp_path: Path) -> N
     tilted = np.array([0.0, math.sin(math.radians(5)), -math.cos(math.radians(5))])
     _, errs = tracking_errors(_session(tmp_path, tilted, truth=False))
     assert np.linalg.norm(errs, axis=1).min() > 0.8  # D_IE x 5 deg: why the truth is preferred
+
+
+def test_an_unreadable_world_truth_is_an_error_not_a_fall_back_to_the_fit(tmp_path: Path) -> None:
+    session = _session(tmp_path, TRUE_AXIS, truth=True)
+    (session / "world" / "scene_truth.json").write_text('{"nasal_axis": [0, 0]')  # torn
+    with pytest.raises(ReportError, match=r"scene_truth\.json: no usable nasal_axis"):
+        tracking_errors(session)

@@ -62,10 +62,13 @@ def instrument_axis(world: Path, nostril: dict[str, Any]) -> np.ndarray:
     tilt in the plane of the scope's offset moves the ideal tip by D_IE x tilt (0.87 mm at 10 mm, 5 deg),
     which would be charged to the tracking."""
     truth = world / "scene_truth.json"
-    if truth.exists():
-        with contextlib.suppress(KeyError, ValueError):
-            return np.asarray(json.loads(truth.read_text())["nasal_axis"], float)
-    return np.asarray(nostril["normal"], float)
+    if not truth.exists():
+        return np.asarray(nostril["normal"], float)
+    try:
+        axis = np.asarray(json.loads(truth.read_text())["nasal_axis"], float).reshape(3)
+    except (OSError, KeyError, TypeError, ValueError) as exc:  # never a silent fall-back to the estimate
+        raise ReportError(f"{truth}: no usable nasal_axis ({type(exc).__name__}: {exc})") from None
+    return axis
 
 
 def tracking_errors(session: Path) -> tuple[np.ndarray, np.ndarray]:
