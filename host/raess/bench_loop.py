@@ -25,7 +25,7 @@ import json
 import os
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -61,12 +61,17 @@ class LoopRun:
     frame_period_s: float
     modes: dict[str, float]  # share of the following run's time per mode (and reason), from the loop record
     worst: list[dict]  # the slowest cycles' deadline-miss records (where their time went), slowest first
+    command_wait_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # robot command: posted -> started
+    command_run_s: np.ndarray = field(default_factory=lambda: np.zeros(0))  # ... started -> ended (ur-rtde's spin)
+    commands_replaced: int = 0  # superseded before they ran (the newest command wins)
 
 
 def _bare_cycles(runtime, seconds: float) -> np.ndarray:
     """The baseline: per cycle, read the robot state, drain the bus, heartbeat at 50 Hz, servoL a fixed pose."""
     from raess.host_clock import host_uptime_ms
+    from raess.realtime import keep_off_loop_cpu, onto_loop_cpu
 
+    onto_loop_cpu()  # where the loop will run (raess.realtime.cpu_plan)
     robot, link, period = runtime.robot, runtime.link, runtime.loop.period
     lookahead, gain = runtime.cfg["robot"]["servo_lookahead_s"], runtime.cfg["robot"]["servo_gain"]
     pose = robot.read().tcp_pose.copy()
@@ -85,6 +90,7 @@ def _bare_cycles(runtime, seconds: float) -> np.ndarray:
         k += 1
         time.sleep(max(t0 + k * period - time.monotonic(), 0.0002))
     robot.hold()
+    keep_off_loop_cpu()
     return np.array(out)
 
 
@@ -171,10 +177,14 @@ def _run_following(controller: str, seconds: float, root: Path, bare_seconds: fl
         runtime.take_over()  # the bare cycles service the link themselves
         bare = _bare_cycles(runtime, bare_seconds)
         n0 = len(runtime.loop.stats.compute_s)
+        cmds = runtime.robot.commands
+        c0, r0 = len(cmds.timings), cmds.replaced
         t_follow = time.monotonic()
         runtime.run(seconds)
         t_end = time.monotonic()
         compute = np.array(runtime.loop.stats.compute_s[n0:])
+        timings = list(cmds.timings)[c0:]
+        replaced = cmds.replaced - r0
         ctl.call("pedal", which="left", pressed=False)
         runtime.run(0.3)
         period = runtime.loop.period
@@ -193,7 +203,8 @@ def _run_following(controller: str, seconds: float, root: Path, bare_seconds: fl
     modes = mode_shares(commands, t_follow, t_end)
     worst = worst_cycles(commands, t_follow, t_end)
     return LoopRun(controller, period, seconds, compute, following, bare, lat, 1.0 / trk["pose_rate_hz"], modes,
-                   worst)  # fmt: skip
+                   worst, np.array([t.wait_s for t in timings]), np.array([t.run_s for t in timings]),
+                   replaced)  # fmt: skip
 
 
 def _ms(x: float) -> str:
@@ -218,6 +229,14 @@ def loop_lines(r: LoopRun) -> list[str]:
         out.append(
             f"loop {rate} Hz: slowest cycles (phases in ms) "
             + "; ".join(f"{w['compute_s'] * 1e3:.1f} ms {w['phases_ms']}" for w in r.worst)
+        )
+    if len(r.command_run_s):
+        w50, w99 = np.percentile(r.command_wait_s, [50, 99])
+        x50, x99 = np.percentile(r.command_run_s, [50, 99])
+        out.append(
+            f"loop {rate} Hz: robot commands in their own process: {len(r.command_run_s)} run, "
+            f"{r.commands_replaced} replaced by a newer one; posted -> started p50 {_ms(w50)}, p99 {_ms(w99)}; "
+            f"ur-rtde call p50 {_ms(x50)}, p99 {_ms(x99)}, max {_ms(r.command_run_s.max())}"
         )
     held = {k: v for k, v in r.modes.items() if not k.startswith("FOLLOW")}
     if held:

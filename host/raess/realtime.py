@@ -13,13 +13,18 @@ numpy. :func:`normal_scheduling` gives such work back to the normal scheduler, a
 started under :func:`unprivileged_children` (measured before it: the tracker client's child imported numpy at
 the host's SCHED_FIFO 20 while the world loop ran at 25, both CPUs went real-time, and a SCHED_FIFO 99 probe
 stalled 121 ms -- the firmware dropped its run permit during registration).
+
+With two or more CPUs the control loop also gets one of its own (:func:`cpu_plan`, ``robot.loop_cpu``):
+the loop thread moves onto it (:func:`onto_loop_cpu`), and everything else is started off it.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from collections.abc import Iterator
+from dataclasses import dataclass
 
 
 def try_realtime(priority: int = 20) -> str:
@@ -44,12 +49,11 @@ def normal_scheduling() -> None:
 def normal_priority() -> Iterator[None]:
     """Run the block on SCHED_OTHER if the calling thread is real-time; its own policy is back on exit.
 
-    For waits the loop cannot avoid that spin instead of sleeping: ur-rtde's ``servoL`` / ``servoStop`` loop
-    without a pause until the controller reports ready for the next command. At SCHED_FIFO that spin owns
-    its core, so a normal-priority thread that must run for the wait to end -- the simulated controller on
-    this machine -- waits for it: measured on the simulated OR at 500 Hz, servoL calls of 20-127 ms and a
-    firmware HOST_LOST (no heartbeat meanwhile). A real controller is another computer, so there the spin
-    only wastes the core; on SCHED_OTHER it shares it.
+    For work that spins or is batch work, and for starting children (:func:`unprivileged_children`). Measured
+    when ur-rtde's ``servoL`` (which spins until the controller reports ready) ran at the loop's SCHED_FIFO:
+    the spin owned its core and starved the normal-priority simulated controller it waited for -- servoL
+    calls of 20-127 ms and a firmware HOST_LOST. The commands now spin in a process of their own on the
+    normal scheduler (:mod:`raess.devices.robot_commands`).
     """
     if not hasattr(os, "sched_getscheduler"):
         yield
@@ -70,23 +74,123 @@ def normal_priority() -> Iterator[None]:
             os.sched_setscheduler(0, policy, param)
 
 
-def unprivileged_children() -> contextlib.AbstractContextManager[None]:
-    """Start processes inside this block: they begin on SCHED_OTHER whatever the calling thread runs at
-    (a child inherits its parent thread's policy at fork; the thread gets its own policy back on exit)."""
-    return normal_priority()
+@contextlib.contextmanager
+def unprivileged_children() -> Iterator[None]:
+    """Start processes inside this block: they begin on SCHED_OTHER whatever the calling thread runs at, and
+    off the control loop's CPU (:func:`cpu_plan`). A child inherits its parent thread's policy and affinity
+    at fork; the thread gets its own back on exit."""
+    with normal_priority(), _affinity(None if (plan := cpu_plan()) is None else plan.rest):
+        yield
+
+
+# ---- a CPU of its own for the control loop ----------------------------------------------------------
+# Measured on the simulated OR at 500 Hz (two CPUs): with every process free to run anywhere, the loop's
+# cycle took p50 1.1-1.4 ms and missed its 2 ms deadline in 2-23 % of cycles, though it was not preempted
+# (time.thread_time): whatever ran on its CPU between cycles left it a cold cache. With the loop alone on
+# one CPU and the world, firmware, tracker and command processes on the other: p50 0.55 ms, 0.2 % misses.
+# Pinning the loop thread alone (the others still free to use its CPU) did not help (5.8-10 %).
+
+CPU_PLAN_ENV = "RAESS_CPU_PLAN"  # "loop=3;rest=0,1,2": one plan for the whole process tree (children inherit it)
+
+
+@dataclass(frozen=True)
+class CpuPlan:
+    loop: frozenset[int]  # the control loop's thread, alone
+    rest: frozenset[int]  # every other process and thread of the stack
+
+    def __str__(self) -> str:
+        return f"control loop on CPU {_cpus(self.loop)}, everything else on CPU {_cpus(self.rest)}"
+
+
+def _cpus(s: frozenset[int]) -> str:
+    return ",".join(map(str, sorted(s)))
+
+
+def _parse_plan(text: str) -> CpuPlan | None:
+    try:
+        parts = dict(kv.split("=", 1) for kv in text.split(";"))
+        loop, rest = (frozenset(int(c) for c in parts[k].split(",")) for k in ("loop", "rest"))
+    except (KeyError, ValueError):
+        return None
+    return CpuPlan(loop, rest) if loop and rest and not loop & rest else None
+
+
+@functools.cache
+def cpu_plan() -> CpuPlan | None:
+    """The loop's CPU and the others, or None: fewer than two CPUs, no affinity API, or ``robot.loop_cpu`` is
+    "shared". The first process of a tree decides from the CPUs it may use (a ``taskset`` is respected) and
+    passes the plan on in the environment."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    from raess.config import load_config
+
+    if load_config()["robot"]["loop_cpu"] != "dedicated":
+        return None
+    inherited = os.environ.get(CPU_PLAN_ENV)
+    if inherited is not None:
+        return _parse_plan(inherited)
+    cpus = sorted(os.sched_getaffinity(0))
+    if len(cpus) < 2:
+        return None
+    plan = CpuPlan(frozenset(cpus[-1:]), frozenset(cpus[:-1]))
+    os.environ[CPU_PLAN_ENV] = f"loop={_cpus(plan.loop)};rest={_cpus(plan.rest)}"
+    return plan
+
+
+def keep_off_loop_cpu() -> str:
+    """Put the calling thread (and the threads and processes it starts) off the loop's CPU; says what it did."""
+    return _move_to("rest")
+
+
+def onto_loop_cpu() -> str:
+    """Move the calling thread -- the control loop -- onto its own CPU; says what it did."""
+    return _move_to("loop")
+
+
+def _move_to(side: str) -> str:
+    plan = cpu_plan()
+    if plan is None:
+        return "no CPU reserved for the control loop"
+    try:
+        os.sched_setaffinity(0, getattr(plan, side))
+    except OSError as exc:
+        return f"affinity refused ({exc.strerror or exc}): no CPU reserved for the control loop"
+    return str(plan)
+
+
+@contextlib.contextmanager
+def _affinity(cpus: frozenset[int] | None) -> Iterator[None]:
+    if cpus is None or not hasattr(os, "sched_setaffinity"):
+        yield
+        return
+    try:
+        saved = os.sched_getaffinity(0)
+        os.sched_setaffinity(0, cpus)
+    except OSError:
+        yield
+        return
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, saved)
 
 
 @contextlib.contextmanager
 def scheduling_restored() -> Iterator[None]:
-    """The calling thread's policy is back to what it was on exit: a scenario run from a test process must
-    not leave that process (and what it starts next) real-time."""
+    """The calling thread's policy and CPU affinity are back to what they were on exit: a scenario run from a
+    test process must not leave that process (and what it starts next) real-time or pinned."""
     try:
         saved = (os.sched_getscheduler(0), os.sched_getparam(0)) if hasattr(os, "sched_getscheduler") else None
     except OSError:
         saved = None
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else None
     try:
         yield
     finally:
         if saved is not None:
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(0, *saved)
+        if cpus is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(0, cpus)

@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from raess.realtime import unprivileged_children
+from raess.realtime import keep_off_loop_cpu, unprivileged_children
 from raess.session import Session
 
 
@@ -85,6 +85,7 @@ def run_or(duration: float | None, session_root: str) -> int:
         [sys.executable, "-m", "raess.host_process", str(session.dir / "world" / "endpoints.json"), str(session.dir)],
         stdout=host_log, stderr=subprocess.STDOUT,
     )  # fmt: skip
+    keep_off_loop_cpu()  # the console shares the world's CPUs, not the host loop's
     host_ep = session.dir / "host_endpoints.json"
     print("starting the simulated OR: world up; the host is registering the tracker and fitting the nostril ...")
     try:

@@ -3,6 +3,7 @@ scenario do not. A CPU-bound child at SCHED_FIFO throttles every real-time task,
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -57,32 +58,56 @@ def test_scheduling_restored_undoes_a_real_time_switch_inside() -> None:
     assert _in_thread(body) == (os.SCHED_FIFO, os.SCHED_OTHER)
 
 
-class _Control:
-    """ur-rtde's control interface as the loop meets it; records the policy each command runs at."""
-
-    def __init__(self) -> None:
-        self.policies: list[int] = []
-
-    def _command(self, *args: object) -> bool:
-        self.policies.append(os.sched_getscheduler(0))
-        return True
-
-    servoL = servoStop = stopL = stopScript = disconnect = _command
+AFFINITY_CHILD = [sys.executable, "-c", "import json, os; print(json.dumps(sorted(os.sched_getaffinity(0))))"]
 
 
-def test_robot_commands_run_at_normal_priority_while_the_loop_stays_real_time() -> None:
-    from raess.devices.robot import RobotClient
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a CPU of its own for the loop needs two CPUs")
+def test_the_loop_gets_a_cpu_of_its_own_and_children_start_off_it() -> None:
+    """Measured at 500 Hz: the loop alone on a CPU missed 0.04-2.3 % of its deadlines, sharing them 2-23 %."""
+    from raess.realtime import cpu_plan, keep_off_loop_cpu, onto_loop_cpu
 
-    control = _Control()
+    plan = cpu_plan()
+    assert plan is not None and len(plan.loop) == 1 and not plan.loop & plan.rest
+    assert plan.loop | plan.rest <= set(range(os.cpu_count() or 1))
 
-    def body() -> tuple[int, int]:
-        assert try_realtime(3) == "SCHED_FIFO priority 3"
-        robot = RobotClient("test", interfaces=(object(), control))
-        robot.servo_l([0.1, -0.4, 0.3, 0.0, 3.1, 0.0], 0.002)
-        robot.hold()
-        robot.stop_linear()
-        return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    def body() -> tuple[set[int], list[int], set[int], set[int]]:
+        assert "control loop on CPU" in onto_loop_cpu()
+        on_loop = os.sched_getaffinity(0)
+        with unprivileged_children():
+            child = json.loads(subprocess.run(AFFINITY_CHILD, capture_output=True, text=True, check=True).stdout)
+        after = os.sched_getaffinity(0)
+        keep_off_loop_cpu()
+        return on_loop, child, after, os.sched_getaffinity(0)
 
-    assert _in_thread(body) == (os.SCHED_FIFO, 3)
-    # ur-rtde spins until the controller is ready: at SCHED_FIFO it starved the simulated controller (HOST_LOST)
-    assert control.policies == [os.SCHED_OTHER] * 3
+    on_loop, child, after, off = _in_thread(body)  # type: ignore[misc]
+    assert on_loop == set(plan.loop) and after == set(plan.loop)  # the loop keeps its CPU
+    assert set(child) == set(plan.rest)  # the world, the tracker and command clients: never on the loop's CPU
+    assert off == set(plan.rest)
+
+
+def test_a_plan_is_passed_on_and_garbage_is_no_plan() -> None:
+    from raess.realtime import CpuPlan, _parse_plan
+
+    assert _parse_plan("loop=3;rest=0,1,2") == CpuPlan(frozenset({3}), frozenset({0, 1, 2}))
+    for bad in ("", "loop=1", "loop=1;rest=1", "loop=;rest=0", "loop=x;rest=0"):
+        assert _parse_plan(bad) is None, bad
+
+
+def test_a_shared_loop_cpu_in_the_config_reserves_nothing(monkeypatch: pytest.MonkeyPatch) -> None:
+    import raess.config
+    from raess.realtime import cpu_plan
+
+    cfg = raess.config.load_config()
+    monkeypatch.setattr(raess.config, "load_config", lambda: {**cfg, "robot": {**cfg["robot"], "loop_cpu": "shared"}})
+    assert cpu_plan.__wrapped__() is None
+
+
+def test_scheduling_restored_undoes_a_cpu_switch_inside() -> None:
+    def body() -> tuple[set[int], set[int]]:
+        before = os.sched_getaffinity(0)
+        with scheduling_restored():
+            os.sched_setaffinity(0, {min(before)})
+        return before, os.sched_getaffinity(0)
+
+    before, after = _in_thread(body)  # type: ignore[misc]
+    assert before == after

@@ -1,6 +1,7 @@
 """The real-time loop (paper 1 Sections III-IV): one cycle per robot period (125 Hz CB3, 500 Hz e-Series).
 
-Each cycle reads the robot's state (ur-rtde), drains the firmware bus (E2E-checked, fresh by the
+Each cycle reads the robot's state (ur-rtde; its commands go to a process of their own,
+:mod:`raess.devices.robot_commands`), drains the firmware bus (E2E-checked, fresh by the
 firmware's clock), takes new tracker frames (the tracker client runs in its own process), sends the host
 heartbeat at 50 Hz, decides the mode (:mod:`raess.control.modes`), and commands servoL — or holds. The
 commanded speed never exceeds what the fixtures allow (the minimum over hyperboloid, force and CT
@@ -55,8 +56,10 @@ class FeedForwardPolicy(Protocol):
 class RobotPort(Protocol):
     def read(self) -> RobotState: ...
     def age(self, now: float | None = None) -> float: ...
-    def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> bool: ...
+    def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> object: ...
     def hold(self) -> None: ...
+
+    # optional: ``command_error`` (str | None), why the robot cannot be commanded (raess.devices.robot)
 
 
 class TrackerPort(Protocol):
@@ -105,6 +108,7 @@ class ControlLoop:
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
     _hold_deferred: bool = False  # a hold not sent while the robot link is silent (see cycle)
+    _commands_lost: bool = False  # the robot's commands failed; the firmware was asked to stop (see cycle)
     _tracker_error: str | None = None
     _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
     _last_mode: Mode | None = None
@@ -174,6 +178,7 @@ class ControlLoop:
         instrument_fresh = self.tracker is not None and self.tracker.is_fresh(
             "instrument", 3.0 / self.cfg["tracker"]["pose_rate_hz"], now
         )
+        command_error = getattr(self.robot, "command_error", None)
         return Situation(
             firmware_fresh=fw_fresh,
             firmware_stop=fw_stop,
@@ -187,6 +192,8 @@ class ControlLoop:
             cleaning_active=self.cleaning is not None and not self.cleaning.done,
             console_inhibit=self.operator.inhibit,
             instrument_fresh=instrument_fresh,
+            robot_commands_lost=command_error is not None,
+            robot_commands_reason=command_error or "",
         )
 
     # ---- the cycle -------------------------------------------------------------------------------
@@ -208,6 +215,15 @@ class ControlLoop:
         if (mode, reason) != (self.mode, self.reason):
             self._record({"event": "mode", "mode": mode.value, "reason": reason})
         self.mode, self.reason = mode, reason
+        if sit.robot_commands_lost and not self._commands_lost:
+            # the host can no longer move or hold the robot itself: the firmware drops the run permit, which
+            # the controller's safeguard input turns into a stop; it stays latched until the operator clears it
+            self._commands_lost = True
+            self.link.send("StopRequest", Source="HOST_LOGIC", HostUptimeMs=host_uptime_ms(now))
+            self._record({"event": "robot_commands_lost", "error": sit.robot_commands_reason})
+        elif not sit.robot_commands_lost and self._commands_lost:
+            self._commands_lost = False
+            self._record({"event": "robot_commands_back"})
         tip = robot.tcp_mm
         axis = self._scope_axis(robot)
         moving = mode in (Mode.FOLLOW, Mode.CLEANING)

@@ -2,8 +2,10 @@
 
 Precedence, safest first (architecture note, "Safety layers"; paper 1 Fig. 6 and Fig. 10):
 
-1. **STOPPED** — the firmware reports STOP or its run permit low, or the robot's safety bits show a stop.
-   The host never clears a stop; it waits for the operator (console) and the firmware.
+1. **STOPPED** — the firmware reports STOP or its run permit low, the robot's safety bits show a stop, or
+   the robot can no longer be commanded (its command client failed or ended; the loop then asks the
+   firmware to stop, :mod:`raess.control.loop`). The host never clears a stop; it waits for the operator
+   (console) and the firmware.
 2. **HOLD** — any input needed to move is stale or missing (firmware safety state, robot state, pedals).
    Stale means hold, never "keep the last command".
 3. **CLEANING** — the right pedal started automatic lens cleaning; it runs to completion inside the
@@ -42,6 +44,8 @@ class Situation:
     cleaning_active: bool
     console_inhibit: bool
     instrument_fresh: bool
+    robot_commands_lost: bool = False  # a robot command raised, or the command process ended
+    robot_commands_reason: str = ""
 
 
 def decide(s: Situation) -> tuple[Mode, str]:
@@ -50,6 +54,8 @@ def decide(s: Situation) -> tuple[Mode, str]:
         return Mode.STOPPED, f"firmware stop: {s.firmware_reason}"
     if s.robot_fresh and s.robot_stopped:
         return Mode.STOPPED, f"robot stop: {s.robot_reason}"
+    if s.robot_commands_lost:
+        return Mode.STOPPED, f"robot commands lost: {s.robot_commands_reason}"
     if not s.firmware_fresh:
         return Mode.HOLD, "firmware safety state stale"
     if not s.robot_fresh:

@@ -50,6 +50,10 @@ class Devices:
 
     @classmethod
     def open(cls, cfg: Config, endpoints: dict[str, Any], session: Session, romfiles: list[str]) -> Devices:
+        from raess.realtime import keep_off_loop_cpu
+
+        # the clients' threads (ur-rtde's receiver, the operator socket) inherit this thread's CPUs
+        session.event("cpu", text=keep_off_loop_cpu())
         link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
         robot = RobotClient(endpoints["robot"]["host"])
         trk = endpoints["tracker"]
@@ -278,10 +282,11 @@ class HostRuntime:
 
     def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
         from raess.gc_pauses import PauseMeter, freeze_for_realtime
-        from raess.realtime import try_realtime
+        from raess.realtime import keep_off_loop_cpu, onto_loop_cpu, try_realtime
 
         self.take_over()
         self.event("scheduling", try_realtime())
+        self.event("cpu", onto_loop_cpu())
         freeze_for_realtime()  # no walk over the set-up's objects inside the loop (raess.gc_pauses)
         meter = PauseMeter()
         loop = self.loop
@@ -301,6 +306,7 @@ class HostRuntime:
                 t0 = self._pace(loop.period, t0, k)
         finally:
             meter.close()
+            keep_off_loop_cpu()  # what this thread does between runs (procedures) stays off the loop's CPU
 
     @staticmethod
     def _pace(period: float, t0: float, k: int) -> float:

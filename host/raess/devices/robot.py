@@ -1,4 +1,5 @@
-"""The UR5 client: ur-rtde's RTDEReceiveInterface and RTDEControlInterface, unchanged.
+"""The UR5 client: ur-rtde's RTDEReceiveInterface and RTDEControlInterface, unchanged (the control interface in
+a process of its own, :mod:`raess.devices.robot_commands`).
 
 A stop is known from ``safety_status_bits``, read every cycle, never from return values: on a safeguard
 stop a real UR pauses the program while ur-rtde still returns True (PROTOCOLS.md). Freshness is judged
@@ -9,13 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from raess.devices.robot_commands import CommandProcess, RobotCommandError, ur_rtde_control
 from raess.freshness import SenderClock
-from raess.realtime import normal_priority
 
 # RTDE safety_status_bits (PROTOCOLS.md)
 NORMAL, REDUCED, PROTECTIVE, RECOVERY, SAFEGUARD = 1 << 0, 1 << 1, 1 << 2, 1 << 3, 1 << 4
@@ -52,28 +54,35 @@ class RobotState:
 
 
 class RobotClient:
-    """ur-rtde's two interfaces, called on the caller's thread. A second Python thread for the commands was
-    tried: on the normal scheduler it held the GIL while preempted, and the real-time loop waited for it
-    (CI runs with 70-120 ms host stalls and HOST_LOST). ``interfaces``: (receive, control) objects in place
-    of ur-rtde's, for tests."""
+    """The robot's state read on the caller's thread (RTDEReceiveInterface: it copies values a C++ thread keeps);
+    its commands posted to :class:`raess.devices.robot_commands.CommandProcess`, which runs
+    RTDEControlInterface in a process of its own (ur-rtde spins in every command). ``receive`` and
+    ``command_factory``: stand-ins for ur-rtde's, for tests."""
 
     def __init__(
-        self, host: str, frequency_hz: float = -1.0, *, clock: Any = time.monotonic,
-        interfaces: tuple[Any, Any] | None = None,
+        self, host: str, frequency_hz: float = -1.0, *, clock: Any = time.monotonic, receive: Any = None,
+        command_factory: Callable[[str], Any] = ur_rtde_control,
     ) -> None:  # fmt: skip
         self.host = host
         self.clock = clock
-        if interfaces is None:
-            import rtde_control
+        if receive is None:
             import rtde_receive
 
-            interfaces = rtde_receive.RTDEReceiveInterface(host, frequency_hz), rtde_control.RTDEControlInterface(host)
-        self.receive, self.control = interfaces
+            receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz)
+        self.receive = receive
+        self.commands = CommandProcess(host, command_factory)
+        try:
+            self.commands.start()
+        except RobotCommandError:
+            with contextlib.suppress(RuntimeError, AttributeError):
+                self.receive.disconnect()
+            raise
         self._sender = SenderClock()
         self._last: RobotState | None = None
 
     def read(self) -> RobotState:
         r = self.receive
+        self.commands.service()  # the command child's replies, and the pending command sent (never blocks)
         now = self.clock()
         ts = float(r.getTimestamp())
         self._sender.observe(round(ts * 1000), now)
@@ -94,24 +103,29 @@ class RobotClient:
             return float("inf")
         return self._sender.age(self._last.robot_time_s, self.clock() if now is None else now)
 
-    def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> bool:
-        """servoL towards ``pose`` ([m, rotvec]); the return value says nothing about stops (read the bits).
-        ur-rtde spins until the controller is ready for the command: not at real-time priority
-        (:func:`raess.realtime.normal_priority`)."""
-        target = list(map(float, pose))
-        with normal_priority():
-            return bool(self.control.servoL(target, 0.0, 0.0, dt, lookahead, gain))
+    def servo_l(self, pose: np.ndarray, dt: float, lookahead: float = 0.1, gain: float = 300.0) -> None:
+        """servoL towards ``pose`` ([m, rotvec]), posted (the newest command wins). Whether the robot moves is
+        read from its state and bits, never from a return value (module docstring)."""
+        self.commands.post("servoL", list(map(float, pose)), 0.0, 0.0, float(dt), float(lookahead), float(gain))
 
     def hold(self) -> None:
         """Stop servoing with a controlled deceleration (the safe command when anything is stale)."""
-        with normal_priority():
-            self.control.servoStop(2.0)
+        self.commands.post("servoStop", 2.0)
 
     def stop_linear(self, deceleration: float = 2.0) -> None:
-        with normal_priority():
-            self.control.stopL(deceleration)
+        self.commands.post("stopL", float(deceleration))
+
+    @property
+    def command_error(self) -> str | None:
+        """Why the robot cannot be commanded (a command raised, or the command process ended); None if it can."""
+        self.commands.service()
+        return self.commands.error
+
+    def command_busy_s(self, now: float | None = None) -> float:
+        """How long the oldest robot command in flight has run: ur-rtde spins up to 3 s on a silent link."""
+        return self.commands.busy_s(now)
 
     def close(self) -> None:
-        for f in (self.control.stopScript, self.control.disconnect, self.receive.disconnect):
-            with contextlib.suppress(RuntimeError):
-                f()
+        self.commands.close()
+        with contextlib.suppress(RuntimeError, AttributeError):
+            self.receive.disconnect()

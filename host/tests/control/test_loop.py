@@ -39,6 +39,7 @@ class FakeRobot:
     servo: list[np.ndarray] = field(default_factory=list)
     holds: int = 0
     silent: bool = False  # the robot link lost: its state no longer arrives
+    command_error: str | None = None  # the robot can no longer be commanded (raess.devices.robot)
 
     def read(self) -> RobotState:
         return RobotState(self.tcp.copy(), np.zeros(6), np.zeros(6), self.bits, self.clock.t, self.clock.t)
@@ -156,9 +157,10 @@ def test_stale_firmware_holds(rig) -> None:
 
 
 def test_a_silent_robot_link_holds_without_a_command_that_would_spin(rig) -> None:
-    """ur-rtde's servoStop spins until the controller answers (up to 3 s): on a lost link the loop would stop
-    with it, heartbeat included, and the firmware would stop with HOST_LOST (a CI run). The hold is deferred
-    until the link is back; the heartbeat goes on."""
+    """ur-rtde's servoStop spins until the controller answers (up to 3 s): on the loop's thread the loop stopped
+    with it, heartbeat included, and the firmware stopped with HOST_LOST (a CI run); in the command process it
+    would still delay every command after it. The hold is deferred until the link is back; the heartbeat
+    goes on."""
     loop, fw, robot, _, clock = rig
     records: list[str] = []
     loop._record = lambda rec: records.append(rec.get("cmd") or rec.get("event"))  # type: ignore[method-assign]
@@ -178,6 +180,32 @@ def test_a_silent_robot_link_holds_without_a_command_that_would_spin(rig) -> Non
     robot.silent = False
     run(loop, fw, clock, 1, left=0)  # the link is back; the pedal released: the hold goes out now
     assert loop.mode is Mode.HOLD and robot.holds == holds + 1
+
+
+def test_robot_commands_lost_stop_the_robot_through_the_firmware(rig) -> None:
+    """A robot command that raised, or a command process that ended: the host can no longer move or hold the
+    robot, so it stops and asks the firmware to stop (the run permit drops) -- once per episode."""
+    loop, fw, robot, _, clock = rig
+    records: list[str] = []
+    loop._record = lambda rec: records.append(rec.get("cmd") or rec.get("event"))  # type: ignore[method-assign]
+    run(loop, fw, clock, 10)
+    assert loop.mode is Mode.FOLLOW
+    while fw.poll(0.0) is not None:
+        pass
+    robot.command_error = "servoL: RuntimeError: RTDE control script is not running"
+    n = len(robot.servo)
+    stops = []
+    for _ in range(10):
+        run(loop, fw, clock, 1)
+        while (rx := fw.poll(0.0)) is not None:
+            if getattr(rx, "name", "") == "StopRequest":
+                stops.append(rx.signals["Source"])
+    assert loop.mode is Mode.STOPPED and loop.reason == f"robot commands lost: {robot.command_error}"
+    assert stops == ["HOST_LOGIC"] and len(robot.servo) == n
+    assert records.count("robot_commands_lost") == 1
+    robot.command_error = None
+    run(loop, fw, clock, 1)
+    assert records.count("robot_commands_back") == 1
 
 
 def test_tracker_loss_and_robot_stop(rig) -> None:

@@ -31,7 +31,7 @@ def test_every_combination() -> None:
             # following needs the dead-man held, no inhibit, and a tracked instrument
             assert s.left_pedal_held and not s.console_inhibit and s.instrument_fresh
             assert not s.cleaning_active and not s.cleaning_requested
-        if (s.firmware_fresh and s.firmware_stop) or (s.robot_fresh and s.robot_stopped):
+        if (s.firmware_fresh and s.firmware_stop) or (s.robot_fresh and s.robot_stopped) or s.robot_commands_lost:
             assert mode is Mode.STOPPED
         assert reason
     assert count == 2 ** len(BOOL_FIELDS)
@@ -51,6 +51,7 @@ def test_reasons_name_the_cause() -> None:
         "instrument_fresh": "not tracked",
         "console_inhibit": "inhibited",
         "pedals_fresh": "pedal state stale",
+        "robot_commands_lost": "robot commands lost",
     }
     for name, text in cases.items():
         s = Situation(**{**base.__dict__, name: not getattr(base, name)})

@@ -47,7 +47,9 @@ def test_a_dropped_permit_shows_in_the_bits_though_servol_returns_true(rig) -> N
     st = client.read()
     assert st.stopped and "safeguard stop" in describe_safety(st.safety_bits)
     # ur-rtde itself cannot tell (the client posts its servoL and returns nothing); the bits can
-    assert client.control.servoL(list(map(float, st.tcp_pose)), 0.0, 0.0, 0.008, 0.1, 300.0) is True
+    client.servo_l(st.tcp_pose, 0.008)
+    assert client.commands.wait_idle(2.0) and client.commands.last_result is True
+    assert client.command_error is None
     sim.feed_permit(True, 0.005)
 
 

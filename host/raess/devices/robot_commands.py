@@ -1,0 +1,205 @@
+"""The robot's commands (ur-rtde's RTDEControlInterface) in a process of their own; the loop posts to it.
+
+Why a process: ur-rtde's ``servoL`` / ``servoStop`` / ``stopL`` spin, without sleeping, until the
+controller reports ready for the next command -- every cycle for up to a controller period, and up to 3 s on
+a silent link. On the loop's thread that spin is the loop's time (500 Hz: 5.6-8.4 % deadline misses on the
+simulated OR, two cores). On a second Python thread it held the GIL while preempted and stalled the whole
+host for 70-120 ms (HOST_LOST in CI). Here the spin runs in a child on the normal scheduler and never
+touches the loop's interpreter, as the tracker client already does for ndicapi (:mod:`raess.devices.tracker`).
+
+The parent never blocks: a command is sent when fewer than two are in flight and otherwise kept as the one
+pending command, replaced by a newer one (the newest command wins: each servoL, servoStop or stopL
+supersedes the one before it). The child takes the newest of what has arrived, so a hold posted behind a
+spinning servoL is the next command it runs. Each reply says when the command was posted, started and
+ended (CLOCK_MONOTONIC is one clock for both processes), so the latency added here is measured, not
+assumed. A command that raises, or a child that ends, is an error the loop reads (:attr:`error`): it stops
+the robot through the firmware, since it can no longer command it (:mod:`raess.control.loop`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+from typing import Any
+
+from raess.realtime import unprivileged_children
+
+MAX_IN_FLIGHT = 2  # the pipe never holds more than this: the parent's send can never block on a full pipe
+
+
+class RobotCommandError(RuntimeError):
+    pass
+
+
+def ur_rtde_control(host: str) -> Any:
+    """The real client (the child's default ``factory``)."""
+    import rtde_control
+
+    return rtde_control.RTDEControlInterface(host)
+
+
+def _run(control: Any, msg: tuple) -> Any:
+    kind, args = msg[0], msg[3:]
+    if kind == "servoL":
+        return control.servoL(*args)
+    if kind == "servoStop":
+        return control.servoStop(*args)
+    if kind == "stopL":
+        return control.stopL(*args)
+    raise RobotCommandError(f"unknown robot command {kind!r}")
+
+
+def _child(conn: Connection, host: str, factory: Callable[[str], Any]) -> None:
+    try:
+        control = factory(host)
+    except Exception as exc:
+        conn.send(("error", f"{type(exc).__name__}: {exc}"))
+        return
+    conn.send(("ready",))
+    try:
+        while True:
+            msg = conn.recv()
+            taken = 1
+            while msg[0] != "close" and conn.poll():  # the newest command wins
+                msg = conn.recv()
+                taken += 1
+            if msg[0] == "close":
+                for f in ("stopScript", "disconnect"):
+                    with contextlib.suppress(Exception):
+                        getattr(control, f)()
+                conn.send(("closed", taken))
+                return
+            _, seq, t_post = msg[:3]
+            t_start = time.monotonic()
+            try:
+                result: Any = _run(control, msg)
+                kind = "done"
+            except Exception as exc:
+                result, kind = f"{msg[0]}: {type(exc).__name__}: {exc}", "failed"
+            conn.send((kind, seq, taken, t_post, t_start, time.monotonic(), result))
+    except (EOFError, OSError):  # the parent went away
+        return
+
+
+@dataclass(frozen=True)
+class CommandTiming:
+    """One executed command: how long it waited in the pipe (posted -> started) and ran (started -> ended)."""
+
+    kind: str
+    wait_s: float
+    run_s: float
+
+
+class CommandProcess:
+    """``CommandProcess(host).start()``; :meth:`post` commands, :meth:`service` every cycle (never blocks)."""
+
+    def __init__(self, host: str, factory: Callable[[str], Any] = ur_rtde_control) -> None:
+        self.host = host
+        self.factory = factory
+        self.error: str | None = None
+        self.last_result: Any = None  # what the newest completed command returned (says nothing about stops)
+        self.timings: deque[CommandTiming] = deque(maxlen=200_000)
+        self.replaced = 0  # commands superseded before they ran (pending here, or drained by the child)
+        self._seq = 0
+        self._in_flight: dict[int, tuple[str, float]] = {}  # seq -> (kind, posted)
+        self._sent = 0
+        self._taken = 0  # messages the child has consumed
+        self._pending: tuple | None = None
+
+    def start(self, timeout: float = 30.0) -> CommandProcess:
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(target=_child, args=(child, self.host, self.factory), daemon=True,
+                                 name=f"robot-commands-{self.host}")  # fmt: skip
+        with unprivileged_children():  # the spin belongs on the normal scheduler (raess.realtime.normal_priority)
+            self._proc.start()
+        child.close()
+        if not self._conn.poll(timeout):
+            self._kill()
+            raise RobotCommandError(f"the robot command client ({self.host}) did not start within {timeout} s")
+        msg = self._conn.recv()
+        if msg[0] != "ready":
+            self._kill()
+            raise RobotCommandError(f"the robot command client ({self.host}) failed to start: {msg[1]}")
+        return self
+
+    # ---- the loop's side -------------------------------------------------------------------------
+    def post(self, kind: str, *args: Any) -> None:
+        """Send ``kind(*args)`` now, or keep it as the pending command if two are in flight."""
+        self._seq += 1
+        msg = (kind, self._seq, time.monotonic(), *args)
+        if self._pending is not None:
+            self.replaced += 1
+        self._pending = msg
+        self.service()
+
+    def service(self) -> None:
+        """Take the child's replies; send the pending command once there is room."""
+        if self.error is not None and not self._proc.is_alive():
+            self._pending = None
+            return
+        try:
+            while self._conn.poll():
+                self._reply(self._conn.recv())
+            if self._pending is not None and self._sent - self._taken < MAX_IN_FLIGHT:
+                msg, self._pending = self._pending, None
+                self._conn.send(msg)
+                self._sent += 1
+                self._in_flight[msg[1]] = (msg[0], msg[2])
+        except (EOFError, OSError):
+            self.error = f"the robot command process ended (exit code {self._proc.exitcode})"
+            self._pending = None
+
+    def _reply(self, msg: tuple) -> None:
+        kind, seq, taken, t_post, t_start, t_end, result = msg
+        self._taken += taken
+        self.replaced += taken - 1
+        name = "?"
+        for s in [s for s in self._in_flight if s <= seq]:
+            name, _ = self._in_flight.pop(s)
+        self.timings.append(CommandTiming(name, t_start - t_post, t_end - t_start))
+        if kind == "failed":
+            self.error = str(result)
+        else:
+            self.error, self.last_result = None, result
+
+    def busy_s(self, now: float | None = None) -> float:
+        """How long the oldest command in flight has waited for its reply (0 when none is)."""
+        if not self._in_flight:
+            return 0.0
+        return (time.monotonic() if now is None else now) - min(t for _, t in self._in_flight.values())
+
+    def idle(self) -> bool:
+        """Nothing pending or in flight (every command posted so far has been answered), in a live process."""
+        self.service()
+        return self._pending is None and not self._in_flight and self._proc.is_alive()
+
+    def wait_idle(self, timeout: float) -> bool:
+        """Block until every posted command has been answered (for procedures and tests, not the loop)."""
+        end = time.monotonic() + timeout
+        while not self.idle():
+            if time.monotonic() > end or (self.error is not None and not self._proc.is_alive()):
+                return False
+            time.sleep(0.0005)
+        return True
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Stop the robot's script and disconnect (after a command still spinning, up to ur-rtde's 3 s)."""
+        with contextlib.suppress(EOFError, OSError):
+            self._conn.send(("close",))
+            end = time.monotonic() + timeout
+            while time.monotonic() < end and self._conn.poll(max(0.0, end - time.monotonic())):
+                if self._conn.recv()[0] == "closed":
+                    break
+        self._proc.join(1.0)
+        self._kill()
+
+    def _kill(self) -> None:
+        if self._proc.is_alive():
+            self._proc.kill()
+            self._proc.join()
