@@ -4,12 +4,15 @@ Each runs on its own simulated OR (world, native firmware, host) while following
 reaction is judged on the world's own record: the TCP at rest within the allowance, the host's mode and
 reason recorded, no stop of the firmware (nothing else is wrong). The tracker client reconnects by itself
 once the cable is back (raess.devices.tracker) and, the dead-man pedal still held, following resumes; the
-robot's RTDE clients are not reconnected (the host holds until restarted).
+robot's RTDE clients are not reconnected (the host holds until restarted). A robot command client that
+dies is a stop, not a hold: the host can no longer hold the robot itself, so it asks the firmware to stop.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,7 +22,7 @@ from fault_report import Catalogue
 from raess.scenarios.operating_room import MOVING_MM_S, OperatingRoom, operating_room
 from raess.scenarios.world_record import AT_REST_MM_S, rest_after
 
-HOSTS = {"tracker": "127.0.0.61", "rtde": "127.0.0.62"}
+HOSTS = {"tracker": "127.0.0.61", "rtde": "127.0.0.62", "commands": "127.0.0.64"}
 
 
 @pytest.fixture
@@ -33,14 +36,19 @@ def modes(orr: OperatingRoom, after: float) -> list[dict]:
     return [r for r in recs if r["t"] >= after and r["event"] in ("mode", "tracker_error", "tracker_reconnected")]
 
 
-def following_then(orr: OperatingRoom, call: str, **kw: object) -> tuple[float, float]:
-    """Follow for 3 s, then the fault; returns (world t, host monotonic t) of the fault."""
+def following(orr: OperatingRoom) -> tuple[float, float]:
+    """Follow for 3 s; returns (world t, host monotonic t) at which the fault may come."""
     orr.start_following()
     time.sleep(3.0)
     t0 = orr.world_t()
     moving = orr.record().max_speed(t0 - 1.0, t0)
     assert moving > MOVING_MM_S, f"the robot was not following before the fault ({moving:.2f} mm/s)"
-    mono = time.monotonic()
+    return t0, time.monotonic()
+
+
+def following_then(orr: OperatingRoom, call: str, **kw: object) -> tuple[float, float]:
+    """Follow for 3 s, then the fault (a world control call); returns (world t, host monotonic t) of the fault."""
+    t0, mono = following(orr)
     orr.ctl.call(call, **kw)
     return t0, mono
 
@@ -92,3 +100,36 @@ def test_rtde_connection_lost_holds_at_rest(orr: OperatingRoom, catalogue: Catal
     assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s with RTDE lost (from {a * 1000:.0f} ms)"
     assert held, "the host recorded no HOLD on the stale robot state"
     assert orr.ctl.call("status")["permit"], "the firmware stopped although only the robot link was lost"
+
+
+@pytest.mark.timeout(120, func_only=True)
+@pytest.mark.parametrize("orr", ["commands"], indirect=True)
+def test_robot_command_process_killed_stops_through_the_firmware(orr: OperatingRoom, catalogue: Catalogue) -> None:
+    """ur-rtde's control interface runs in a process of its own (raess.devices.robot_commands); killed while
+    following, the host records the loss, goes STOPPED and has the firmware latch a stop (the run permit
+    drops); the robot is at rest and nothing clears the stop by itself."""
+    events = [json.loads(x) for x in (orr.session / "events.jsonl").read_text().splitlines()]
+    text = next(e["text"] for e in events if e["kind"] == "robot_commands")
+    pid = int(text.rsplit(" ", 1)[1])
+    t0, mono = following(orr)
+    os.kill(pid, signal.SIGKILL)
+    time.sleep(2.5)
+    rec = orr.record()
+    a = orr.allow.rtde_s  # the servo settles on its last target, as when the RTDE connection is lost
+    rest = rest_after(rec, t0, t0 + 2.0)
+    v = rec.max_speed(t0 + a, t0 + 2.0)
+    recs = [json.loads(x) for x in (orr.session / "commands.jsonl").read_text().splitlines() if '"event"' in x]
+    recs = [r for r in recs if r["t"] >= mono]
+    lost = [r for r in recs if r["event"] == "robot_commands_lost"]
+    stopped = [r for r in recs if r["event"] == "mode" and r["reason"].startswith("robot commands lost")]
+    permit = orr.ctl.call("status")["permit"]
+    time.sleep(2.0)
+    still = orr.ctl.call("status")["permit"]
+    catalogue.add("robot command client killed", "stop: host STOPPED, firmware stop latched, TCP at rest", rest, a,
+                  v < AT_REST_MM_S and bool(lost) and bool(stopped) and not permit and not still,
+                  lost[0]["error"] if lost else "not recorded")  # fmt: skip
+    assert lost and "robot command process ended" in lost[0]["error"], f"the loss was not recorded: {recs[:5]}"
+    assert stopped, "the host did not go STOPPED"
+    assert not permit, "the firmware did not stop (no StopRequest from the host)"
+    assert not still, "the stop cleared by itself"
+    assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s with the command client gone (from {a * 1000:.0f} ms)"

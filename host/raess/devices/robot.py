@@ -115,6 +115,10 @@ class RobotClient:
     def stop_linear(self, deceleration: float = 2.0) -> None:
         self.commands.post("stopL", float(deceleration))
 
+    def service(self) -> None:
+        """Send a pending command and take the command child's replies (``read`` does this too; never blocks)."""
+        self.commands.service()
+
     @property
     def command_error(self) -> str | None:
         """Why the robot cannot be commanded (a command raised, or the command process ended); None if it can."""

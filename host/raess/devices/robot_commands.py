@@ -128,7 +128,11 @@ class CommandProcess:
             raise RobotCommandError(f"the robot command client ({self.host}) failed to start: {msg[1]}")
         return self
 
-    # ---- the loop's side -------------------------------------------------------------------------
+    @property
+    def pid(self) -> int | None:
+        return self._proc.pid
+
+    # ---- the loop's side (one thread: the loop's, or a procedure's; not thread-safe) ------------------
     def post(self, kind: str, *args: Any) -> None:
         """Send ``kind(*args)`` now, or keep it as the pending command if two are in flight."""
         self._seq += 1

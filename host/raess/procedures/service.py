@@ -73,6 +73,7 @@ class Service:
     def wait(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
+            self.robot.service()  # a hold posted behind a spinning command goes out without waiting for a read
             self.tick()
             time.sleep(self.period_s)
 
