@@ -109,6 +109,7 @@ class ControlLoop:
     _holding: bool = False
     _hold_deferred: bool = False  # a hold not sent while the robot link is silent (see cycle)
     _commands_lost: bool = False  # the robot's commands failed; the firmware was asked to stop (see cycle)
+    _next_stop_request: float = 0.0
     _tracker_error: str | None = None
     _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
     _last_mode: Mode | None = None
@@ -215,14 +216,18 @@ class ControlLoop:
         if (mode, reason) != (self.mode, self.reason):
             self._record({"event": "mode", "mode": mode.value, "reason": reason})
         self.mode, self.reason = mode, reason
-        if sit.robot_commands_lost and not self._commands_lost:
+        if sit.robot_commands_lost:
             # the host can no longer move or hold the robot itself: the firmware drops the run permit, which
-            # the controller's safeguard input turns into a stop; it stays latched until the operator clears it
-            self._commands_lost = True
-            self.link.send("StopRequest", Source="HOST_LOGIC", HostUptimeMs=host_uptime_ms(now))
-            self._record({"event": "robot_commands_lost", "error": sit.robot_commands_reason})
-        elif not sit.robot_commands_lost and self._commands_lost:
-            self._commands_lost = False
+            # the controller's safeguard input turns into a stop; it stays latched until the operator clears
+            # it. Asked again every 100 ms until the firmware reports the stop (a frame can be lost).
+            if not self._commands_lost:
+                self._commands_lost = True
+                self._record({"event": "robot_commands_lost", "error": sit.robot_commands_reason})
+            if not (sit.firmware_fresh and sit.firmware_stop) and now >= self._next_stop_request:
+                self.link.send("StopRequest", Source="HOST_LOGIC", HostUptimeMs=host_uptime_ms(now))
+                self._next_stop_request = now + 0.1
+        elif self._commands_lost:
+            self._commands_lost, self._next_stop_request = False, 0.0
             self._record({"event": "robot_commands_back"})
         tip = robot.tcp_mm
         axis = self._scope_axis(robot)

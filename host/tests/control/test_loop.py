@@ -184,7 +184,8 @@ def test_a_silent_robot_link_holds_without_a_command_that_would_spin(rig) -> Non
 
 def test_robot_commands_lost_stop_the_robot_through_the_firmware(rig) -> None:
     """A robot command that raised, or a command process that ended: the host can no longer move or hold the
-    robot, so it stops and asks the firmware to stop (the run permit drops) -- once per episode."""
+    robot, so it stops and asks the firmware to stop (the run permit drops), again every 100 ms until the
+    firmware reports the stop (a frame can be lost)."""
     loop, fw, robot, _, clock = rig
     records: list[str] = []
     loop._record = lambda rec: records.append(rec.get("cmd") or rec.get("event"))  # type: ignore[method-assign]
@@ -194,14 +195,22 @@ def test_robot_commands_lost_stop_the_robot_through_the_firmware(rig) -> None:
         pass
     robot.command_error = "servoL: RuntimeError: RTDE control script is not running"
     n = len(robot.servo)
-    stops = []
-    for _ in range(10):
-        run(loop, fw, clock, 1)
-        while (rx := fw.poll(0.0)) is not None:
-            if getattr(rx, "name", "") == "StopRequest":
-                stops.append(rx.signals["Source"])
+    stops: list[str] = []
+
+    def cycles(k: int, **firmware: object) -> None:
+        for _ in range(k):
+            run(loop, fw, clock, 1, **firmware)
+            while (rx := fw.poll(0.0)) is not None:
+                if getattr(rx, "name", "") == "StopRequest":
+                    stops.append(rx.signals["Source"])
+
+    cycles(5)  # 5 cycles < 100 ms
     assert loop.mode is Mode.STOPPED and loop.reason == f"robot commands lost: {robot.command_error}"
     assert stops == ["HOST_LOGIC"] and len(robot.servo) == n
+    cycles(round(0.25 / loop.period))  # the firmware has not stopped (its frame lost): asked again
+    assert stops == ["HOST_LOGIC"] * 3, stops
+    cycles(round(0.25 / loop.period), state="STOP")  # the firmware reports its stop: no more requests
+    assert len(stops) <= 4 and loop.mode is Mode.STOPPED
     assert records.count("robot_commands_lost") == 1
     robot.command_error = None
     run(loop, fw, clock, 1)
