@@ -109,8 +109,7 @@ def test_robot_command_process_killed_stops_through_the_firmware(orr: OperatingR
     following, the host records the loss, goes STOPPED and has the firmware latch a stop (the run permit
     drops); the robot is at rest and nothing clears the stop by itself."""
     events = [json.loads(x) for x in (orr.session / "events.jsonl").read_text().splitlines()]
-    text = next(e["text"] for e in events if e["kind"] == "robot_commands")
-    pid = int(text.rsplit(" ", 1)[1])
+    pid = int(next(e["pid"] for e in events if e["kind"] == "robot_commands"))
     t0, mono = following(orr)
     os.kill(pid, signal.SIGKILL)
     time.sleep(2.5)

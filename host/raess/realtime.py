@@ -39,7 +39,13 @@ def try_realtime(priority: int = 20) -> str:
 
 
 def normal_scheduling() -> None:
-    """Put the calling thread (and what it starts: children inherit the policy) on SCHED_OTHER."""
+    """Batch work: put the calling thread (and what it starts: children inherit policy and affinity) on
+    SCHED_OTHER and off the control loop's CPU. For a thread the loop starts, which inherits both from it."""
+    _scheduler_other()
+    keep_off_loop_cpu()
+
+
+def _scheduler_other() -> None:
     if hasattr(os, "sched_setscheduler"):
         with contextlib.suppress(OSError):
             os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -66,7 +72,7 @@ def normal_priority() -> Iterator[None]:
     if policy == os.SCHED_OTHER:
         yield
         return
-    normal_scheduling()
+    _scheduler_other()
     try:
         yield
     finally:
@@ -106,13 +112,16 @@ def _cpus(s: frozenset[int]) -> str:
     return ",".join(map(str, sorted(s)))
 
 
-def _parse_plan(text: str) -> CpuPlan | None:
+def _parse_plan(text: str) -> CpuPlan:
+    """The plan a parent passed on; a malformed one is an error naming the variable, not a silent no-plan."""
     try:
         parts = dict(kv.split("=", 1) for kv in text.split(";"))
         loop, rest = (frozenset(int(c) for c in parts[k].split(",")) for k in ("loop", "rest"))
     except (KeyError, ValueError):
-        return None
-    return CpuPlan(loop, rest) if loop and rest and not loop & rest else None
+        loop = rest = frozenset()
+    if not loop or not rest or loop & rest:
+        raise ValueError(f"{CPU_PLAN_ENV}={text!r}: expected 'loop=N;rest=N,...' with disjoint, non-empty sets")
+    return CpuPlan(loop, rest)
 
 
 @functools.cache

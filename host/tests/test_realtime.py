@@ -64,33 +64,47 @@ AFFINITY_CHILD = [sys.executable, "-c", "import json, os; print(json.dumps(sorte
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a CPU of its own for the loop needs two CPUs")
 def test_the_loop_gets_a_cpu_of_its_own_and_children_start_off_it() -> None:
     """Measured at 500 Hz: the loop alone on a CPU missed 0.04-2.3 % of its deadlines, sharing them 2-23 %."""
-    from raess.realtime import cpu_plan, keep_off_loop_cpu, onto_loop_cpu
+    from raess.realtime import cpu_plan, keep_off_loop_cpu, normal_scheduling, onto_loop_cpu
 
     plan = cpu_plan()
     assert plan is not None and len(plan.loop) == 1 and not plan.loop & plan.rest
     assert plan.loop | plan.rest <= set(range(os.cpu_count() or 1))
 
-    def body() -> tuple[set[int], list[int], set[int], set[int]]:
+    def body() -> tuple[set[int], list[int], set[int], set[int], tuple[set[int], int]]:
         assert "control loop on CPU" in onto_loop_cpu()
+        assert try_realtime(3) == "SCHED_FIFO priority 3"
         on_loop = os.sched_getaffinity(0)
         with unprivileged_children():
             child = json.loads(subprocess.run(AFFINITY_CHILD, capture_output=True, text=True, check=True).stdout)
         after = os.sched_getaffinity(0)
         keep_off_loop_cpu()
-        return on_loop, child, after, os.sched_getaffinity(0)
+        off = os.sched_getaffinity(0)
+        onto_loop_cpu()
+        batch: list[tuple[set[int], int]] = []
 
-    on_loop, child, after, off = _in_thread(body)  # type: ignore[misc]
+        def work() -> None:  # a thread the loop starts inherits its CPU and policy (tracker reconnect, paths)
+            normal_scheduling()
+            batch.append((os.sched_getaffinity(0), os.sched_getscheduler(0)))
+
+        t = threading.Thread(target=work)
+        t.start()
+        t.join(10)
+        return on_loop, child, after, off, batch[0]
+
+    on_loop, child, after, off, batch = _in_thread(body)  # type: ignore[misc]
     assert on_loop == set(plan.loop) and after == set(plan.loop)  # the loop keeps its CPU
     assert set(child) == set(plan.rest)  # the world, the tracker and command clients: never on the loop's CPU
     assert off == set(plan.rest)
+    assert batch == (set(plan.rest), os.SCHED_OTHER)  # batch work: neither on the loop's CPU nor real-time
 
 
-def test_a_plan_is_passed_on_and_garbage_is_no_plan() -> None:
+def test_a_plan_is_passed_on_and_garbage_is_a_clear_error() -> None:
     from raess.realtime import CpuPlan, _parse_plan
 
     assert _parse_plan("loop=3;rest=0,1,2") == CpuPlan(frozenset({3}), frozenset({0, 1, 2}))
     for bad in ("", "loop=1", "loop=1;rest=1", "loop=;rest=0", "loop=x;rest=0"):
-        assert _parse_plan(bad) is None, bad
+        with pytest.raises(ValueError, match=r"RAESS_CPU_PLAN=.*expected 'loop=N;rest=N,\.\.\.'"):
+            _parse_plan(bad)
 
 
 def test_a_shared_loop_cpu_in_the_config_reserves_nothing(monkeypatch: pytest.MonkeyPatch) -> None:

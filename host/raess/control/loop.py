@@ -300,9 +300,10 @@ class ControlLoop:
                           **orient})  # fmt: skip
         elif not self._holding and not sit.robot_fresh:
             # the robot link is silent: a servoStop would spin in ur-rtde until the controller answers, up
-            # to its 3 s timeout, and the firmware would stop with HOST_LOST meanwhile (a CI run). Nothing
-            # is sent; the controller's servo keeps the last target, one cycle's step ahead, so the robot
-            # comes to rest there. The hold goes out once the link is back, if the loop still holds.
+            # to its 3 s timeout, delaying every command after it, and then fail -- a "robot commands lost"
+            # stop where a hold is due. Nothing is sent; the controller's servo keeps the last target, one
+            # cycle's step ahead, so the robot comes to rest there. The hold goes out once the link is
+            # back, if the loop still holds.
             if not self._hold_deferred:
                 self._hold_deferred = True
                 self._record({"cmd": "hold_deferred", "reason": reason})

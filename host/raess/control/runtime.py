@@ -56,7 +56,7 @@ class Devices:
         session.event("cpu", text=keep_off_loop_cpu())
         link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
         robot = RobotClient(endpoints["robot"]["host"])
-        session.event("robot_commands", text=f"ur-rtde's control interface in process {robot.commands.pid}")
+        session.event("robot_commands", text="ur-rtde's control interface in its own process", pid=robot.commands.pid)
         trk = endpoints["tracker"]
         tracker_cfg: dict[str, Any] = {"romfiles": romfiles}
         if "pty" in trk:

@@ -125,10 +125,6 @@ class RobotClient:
         self.commands.service()
         return self.commands.error
 
-    def command_busy_s(self, now: float | None = None) -> float:
-        """How long the oldest robot command in flight has run: ur-rtde spins up to 3 s on a silent link."""
-        return self.commands.busy_s(now)
-
     def close(self) -> None:
         self.commands.close()
         with contextlib.suppress(RuntimeError, AttributeError):

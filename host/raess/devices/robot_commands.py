@@ -64,15 +64,13 @@ def _child(conn: Connection, host: str, factory: Callable[[str], Any]) -> None:
     try:
         while True:
             msg = conn.recv()
-            taken = 1
             while msg[0] != "close" and conn.poll():  # the newest command wins
                 msg = conn.recv()
-                taken += 1
             if msg[0] == "close":
                 for f in ("stopScript", "disconnect"):
                     with contextlib.suppress(Exception):
                         getattr(control, f)()
-                conn.send(("closed", taken))
+                conn.send(("closed",))
                 return
             _, seq, t_post = msg[:3]
             t_start = time.monotonic()
@@ -81,7 +79,7 @@ def _child(conn: Connection, host: str, factory: Callable[[str], Any]) -> None:
                 kind = "done"
             except Exception as exc:
                 result, kind = f"{msg[0]}: {type(exc).__name__}: {exc}", "failed"
-            conn.send((kind, seq, taken, t_post, t_start, time.monotonic(), result))
+            conn.send((kind, seq, t_post, t_start, time.monotonic(), result))
     except (EOFError, OSError):  # the parent went away
         return
 
@@ -106,9 +104,7 @@ class CommandProcess:
         self.timings: deque[CommandTiming] = deque(maxlen=200_000)
         self.replaced = 0  # commands superseded before they ran (pending here, or drained by the child)
         self._seq = 0
-        self._in_flight: dict[int, tuple[str, float]] = {}  # seq -> (kind, posted)
-        self._sent = 0
-        self._taken = 0  # messages the child has consumed
+        self._in_flight: dict[int, str] = {}  # seq -> kind, sent and not yet answered
         self._pending: tuple | None = None
 
     def start(self, timeout: float = 30.0) -> CommandProcess:
@@ -150,33 +146,26 @@ class CommandProcess:
         try:
             while self._conn.poll():
                 self._reply(self._conn.recv())
-            if self._pending is not None and self._sent - self._taken < MAX_IN_FLIGHT:
+            if self._pending is not None and len(self._in_flight) < MAX_IN_FLIGHT:
                 msg, self._pending = self._pending, None
                 self._conn.send(msg)
-                self._sent += 1
-                self._in_flight[msg[1]] = (msg[0], msg[2])
+                self._in_flight[msg[1]] = msg[0]
         except (EOFError, OSError):
             self.error = f"the robot command process ended (exit code {self._proc.exitcode})"
             self._pending = None
 
     def _reply(self, msg: tuple) -> None:
-        kind, seq, taken, t_post, t_start, t_end, result = msg
-        self._taken += taken
-        self.replaced += taken - 1
-        name = "?"
-        for s in [s for s in self._in_flight if s <= seq]:
-            name, _ = self._in_flight.pop(s)
+        kind, seq, t_post, t_start, t_end, result = msg
+        answered = [s for s in self._in_flight if s <= seq]  # the child ran seq; the older ones it skipped
+        self.replaced += len(answered) - 1
+        name = self._in_flight[seq]
+        for s in answered:
+            del self._in_flight[s]
         self.timings.append(CommandTiming(name, t_start - t_post, t_end - t_start))
         if kind == "failed":
             self.error = str(result)
         else:
             self.error, self.last_result = None, result
-
-    def busy_s(self, now: float | None = None) -> float:
-        """How long the oldest command in flight has waited for its reply (0 when none is)."""
-        if not self._in_flight:
-            return 0.0
-        return (time.monotonic() if now is None else now) - min(t for _, t in self._in_flight.values())
 
     def idle(self) -> bool:
         """Nothing pending or in flight (every command posted so far has been answered), in a live process."""

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from raess.freshness import SenderClock
-from raess.realtime import unprivileged_children
+from raess.realtime import normal_scheduling, unprivileged_children
 
 
 @dataclass(frozen=True)
@@ -195,6 +195,7 @@ class TrackerClient:
             return
 
         def spawn() -> None:  # off the loop's thread: starting a process costs milliseconds
+            normal_scheduling()  # this thread inherited the loop's SCHED_FIFO and CPU
             old = getattr(self, "_proc", None)
             if old is not None:
                 old.join(1.0)

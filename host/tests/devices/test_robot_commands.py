@@ -101,17 +101,6 @@ def test_a_vanished_command_process_is_an_error_and_posting_still_returns() -> N
         cmds.close()
 
 
-def test_a_busy_command_is_visible_while_it_spins() -> None:
-    cmds = start(delay_s=0.3)
-    try:
-        cmds.post("servoStop", 2.0)
-        time.sleep(0.15)
-        assert 0.1 < cmds.busy_s() < 0.3
-        assert cmds.wait_idle(2.0) and cmds.busy_s() == 0.0
-    finally:
-        cmds.close()
-
-
 def test_a_controller_that_refuses_is_a_clear_error() -> None:
     with pytest.raises(RobotCommandError, match=r"failed to start: RuntimeError: could not connect .* test"):
         CommandProcess("test", refusing_control).start()
