@@ -39,10 +39,12 @@ def try_realtime(priority: int = 20) -> str:
 
 
 def normal_scheduling() -> None:
-    """Batch work: put the calling thread (and what it starts: children inherit policy and affinity) on
-    SCHED_OTHER and off the control loop's CPU. For a thread the loop starts, which inherits both from it."""
+    """Batch work: put the calling thread (and what it starts: children inherit the policy) on SCHED_OTHER.
+
+    Its CPU stays as it is. Moving the path-loading thread (started by the loop, on the loop's CPU) onto the
+    others stopped a CI run with HOST_LOST: that thread holds the GIL between its calls, and on the CPU it
+    shares with the world and the firmware it waited to run while the loop waited for the GIL."""
     _scheduler_other()
-    keep_off_loop_cpu()
 
 
 def _scheduler_other() -> None:

@@ -88,8 +88,8 @@ class PathExecution:
         source = str(getattr(self.rt.cfg, "source", "")) or None
 
         def work(job: _Job) -> None:
-            # this thread and the child it spawns run on the normal scheduler, off the loop's CPU: a CPU-bound
-            # child started under SCHED_FIFO stalled every real-time task (raess.realtime), the loop with them
+            # this thread and the child it spawns run on the normal scheduler: a CPU-bound child started
+            # under SCHED_FIFO stalled every real-time task (raess.realtime), the host loop with them
             normal_scheduling()
             try:
                 ctx = multiprocessing.get_context("spawn")

@@ -195,7 +195,7 @@ class TrackerClient:
             return
 
         def spawn() -> None:  # off the loop's thread: starting a process costs milliseconds
-            normal_scheduling()  # this thread inherited the loop's SCHED_FIFO and CPU
+            normal_scheduling()  # this thread inherited the loop's SCHED_FIFO
             old = getattr(self, "_proc", None)
             if old is not None:
                 old.join(1.0)
