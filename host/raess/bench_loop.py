@@ -80,7 +80,7 @@ def _bare_cycles(runtime, seconds: float) -> np.ndarray:
     while time.monotonic() - t0 < seconds:
         ts = time.monotonic()
         robot.read()
-        while link.poll(0.0) is not None:
+        for _ in link.drain(period / 2):  # as the loop reads (raess.bus.Link.drain)
             pass
         if ts >= next_hb:
             link.send("HostHeartbeat", HostState="HOLD", HostUptimeMs=host_uptime_ms(ts))

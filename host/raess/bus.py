@@ -17,7 +17,7 @@ from __future__ import annotations
 import collections
 import select
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -180,6 +180,7 @@ class Link:
         self._latest: dict[str, Received] = {}
         self.sender_clock = SenderClock()
         self.rejected = 0
+        self.backlogged = False  # a drain ended on its budget with frames still waiting (see drain)
         self._closed = False
         # authenticated commands (raess.secoc): the key is read when the first command is sent, the
         # freshness follows the firmware's published floor (AuthStatus)
@@ -275,6 +276,30 @@ class Link:
         if msg is None:
             return None
         return self.accept(msg)
+
+    def drain(self, budget_s: float) -> Iterator[Received | Rejected]:
+        """The frames waiting, read for at most ``budget_s`` (the consumer's time between them included).
+
+        A reader that takes the frames "until none is left" never returns when they arrive faster than it
+        handles them -- a babbling node, or a host starved of CPU catching up. Measured: a procedure stuck
+        in such a drain, reading the firmware's ~430 frames/s as they came, sent no heartbeat for 100 ms
+        and the firmware stopped with HOST_LOST. What is left waits for the next call; the frames it holds
+        grow old, and the freshness checks (sender's clock) turn that into a hold. A backlog is recorded
+        when it begins and when it is gone."""
+        end = self.clock() + budget_s
+        while (r := self.poll(0.0)) is not None:
+            yield r
+            if self.clock() >= end:
+                if not self.backlogged:
+                    self.backlogged = True
+                    if self.session:
+                        why = f"reading stopped after its {budget_s * 1000:.1f} ms with frames still coming"
+                        self.session.event("bus_backlog", text=why)
+                return
+        if self.backlogged:
+            self.backlogged = False
+            if self.session:
+                self.session.event("bus_backlog_cleared", text="every waiting frame read")
 
     def accept(self, msg: can.Message) -> Received | Rejected:
         now = self.clock()

@@ -158,6 +158,18 @@ def onto_loop_cpu() -> str:
     return _move_to("loop")
 
 
+@contextlib.contextmanager
+def on_loop_cpu() -> Iterator[None]:
+    """Run the block on the loop's CPU, its affinity back on exit: for the procedures before the loop runs
+    (clearing the power-on stop, registration, the rim trace). They carry the heartbeat and command the
+    robot as the loop does, and the loop's CPU is idle until it runs. Measured in the fixture-position
+    scenario, 3 runs each: on the other CPU, under the world (SCHED_FIFO 25) and the firmware (30), the
+    longest heartbeat gap was 41-94 ms (and once, in CI, 101 ms: HOST_LOST in the registration); here
+    32-40 ms. Threads started inside inherit the CPU: start none that outlive the block."""
+    with _affinity(None if (plan := cpu_plan()) is None else plan.loop):
+        yield
+
+
 def _move_to(side: str) -> str:
     plan = cpu_plan()
     if plan is None:

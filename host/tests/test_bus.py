@@ -204,3 +204,24 @@ def test_slcan_bus_reads_whole_lines_and_a_poll_never_waits() -> None:
         bus.shutdown()
         os.close(master)
         os.close(slave)
+
+
+def test_a_flood_is_read_for_the_budget_then_left_waiting_and_the_backlog_recorded(tmp_path: Path) -> None:
+    """A reader that drains "until nothing is left" never returns from a bus that never runs dry (measured: a
+    procedure read the firmware's frames as they came for 100 ms, sent no heartbeat, HOST_LOST)."""
+    from flood_bus import FloodBus
+
+    clock = FakeClock()
+    bus = FloodBus(clock, clock_step=0.0001)  # 0.1 ms per frame read
+    session = Session(tmp_path / "s")
+    host = Link(bus, node="HOST", session=session, clock=clock)
+    got = list(host.drain(0.004))
+    assert 35 <= len(got) <= 45 and all(isinstance(r, Received) for r in got)
+    assert host.backlogged
+    assert len(list(host.drain(0.004))) >= 35  # still flooding: one backlog, recorded once
+    bus.flooding = False
+    assert list(host.drain(0.004)) == [] and not host.backlogged
+    session.close()
+    kinds = [e.split('"kind": "')[1].split('"')[0] for e in (session.dir / "events.jsonl").read_text().splitlines()]
+    assert kinds == ["bus_backlog", "bus_backlog_cleared"]
+    host.close()

@@ -98,6 +98,25 @@ def test_the_loop_gets_a_cpu_of_its_own_and_children_start_off_it() -> None:
     assert batch == (set(plan.loop), os.SCHED_OTHER)  # batch work: not real-time (its CPU: normal_scheduling)
 
 
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a CPU of its own for the loop needs two CPUs")
+def test_procedures_run_on_the_loop_cpu_and_give_it_back() -> None:
+    """Before the loop runs, its CPU is the procedures' (they heartbeat and servo as the loop does); after the
+    block the thread is where it was (off the loop's CPU, as between runs)."""
+    from raess.realtime import cpu_plan, keep_off_loop_cpu, on_loop_cpu
+
+    plan = cpu_plan()
+    assert plan is not None
+
+    def body() -> tuple[set[int], set[int]]:
+        keep_off_loop_cpu()
+        with on_loop_cpu():
+            inside = os.sched_getaffinity(0)
+        return inside, os.sched_getaffinity(0)
+
+    inside, after = _in_thread(body)  # type: ignore[misc]
+    assert inside == set(plan.loop) and after == set(plan.rest)
+
+
 def test_a_plan_is_passed_on_and_garbage_is_a_clear_error() -> None:
     from raess.realtime import CpuPlan, _parse_plan
 

@@ -130,7 +130,7 @@ class ControlLoop:
 
     # ---- inputs ---------------------------------------------------------------------------------
     def _drain_bus(self) -> None:
-        while (r := self.link.poll(0.0)) is not None:
+        for r in self.link.drain(self.period / 2):  # a flood of frames must not take the cycle (Link.drain)
             if isinstance(r, Received):
                 for hook in self.frame_hooks:
                     hook(r)

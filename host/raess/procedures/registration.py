@@ -12,6 +12,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2  # noqa: F401 -- loaded with the procedures: loading it mid-procedure holds the GIL ~35-75 ms
 import numpy as np
 
 from raess.geometry import rotvec_to_matrix, transform

@@ -37,11 +37,11 @@ class Service:
     _next_hb: float = 0.0
 
     def tick(self) -> None:
-        now = time.monotonic()
+        now = self.link.clock()  # time.monotonic, unless a test drives the link's clock
         if now >= self._next_hb:
             self.link.send("HostHeartbeat", HostState="READY", HostUptimeMs=host_uptime_ms(now))
             self._next_hb = now + 0.02
-        while (r := self.link.poll(0.0)) is not None:
+        for r in self.link.drain(self.period_s / 2):  # never so long that the heartbeat is late (Link.drain)
             if isinstance(r, Received):
                 for f in self.on_frame:
                     f(r)

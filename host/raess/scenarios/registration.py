@@ -19,6 +19,7 @@ from raess.config import load_config
 from raess.control.runtime import Devices
 from raess.procedures.registration import register_tracker
 from raess.procedures.service import Service
+from raess.realtime import on_loop_cpu
 from raess.runner import WorldHandle
 from raess.session import Session
 
@@ -46,8 +47,9 @@ def run_registration(report_dir: Path | None, quick: bool, session_root: str) ->
                 cfg, world.endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"])
             )
             svc = Service(devices.link, devices.robot, devices.tracker)
-            svc.clear_power_on_stop()
-            reg = register_tracker(svc, n_poses=8 if quick else 12)
+            with on_loop_cpu():  # as a host's procedures run (raess.scenarios.runner.prepare_host)
+                svc.clear_power_on_stop()
+                reg = register_tracker(svc, n_poses=8 if quick else 12)
             truth = json.loads((session.dir / f"world-{k}" / "scene_truth.json").read_text())
             true_rt = np.linalg.inv(np.array(truth["cam_from_world"]))
             pts_world = _test_points(np.array(truth["nostril_mm"]))

@@ -298,3 +298,23 @@ def test_a_hovering_policy_holds_the_tip_while_following(rig) -> None:
     assert loop.mode is Mode.FOLLOW and robot.servo
     for a, b in zip(robot.servo, robot.servo[1:], strict=False):
         assert np.allclose(a[:3], b[:3])
+
+
+def test_a_babbling_firmware_does_not_keep_the_loop_from_its_heartbeat() -> None:
+    """A bus that never runs dry: each cycle reads for at most half its period and goes on -- the heartbeat
+    leaves at 50 Hz of the loop's clock (before the read budget, the first cycle never returned)."""
+    from flood_bus import FloodBus
+
+    clock = Clock()
+    cfg = load_config()
+    bus = FloodBus(clock, clock_step=0.0001)
+    loop = ControlLoop(cfg, FakeRobot(clock), Link(bus, cfg, clock=clock), FakeTracker(clock), FixtureSet([Limit(4.0)]),
+                       Policy(), np.eye(4), clock=clock)  # fmt: skip
+    t0 = clock.t
+    for _ in range(125):  # one second of cycles
+        clock.t += loop.period
+        loop.cycle()
+    hb = loop.link.codec.message("HostHeartbeat").frame_id
+    assert sum(m.arbitration_id == hb for m in bus.sent) >= 45  # 50 Hz over the clock's ~1.5 s
+    assert clock.t - t0 < 125 * (loop.period + loop.period / 2 + 0.0002)  # each cycle read for <= half a period
+    loop.link.close()

@@ -1,0 +1,46 @@
+"""The procedures' link service (raess.procedures.service): the heartbeat keeps its 50 Hz whatever the bus does."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+from flood_bus import FloodBus
+from raess.bus import Link
+from raess.procedures.service import Service
+
+pytestmark = pytest.mark.timeout(30)
+
+
+class Clock:
+    def __init__(self) -> None:
+        self.t = 50.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+class NoTracker:
+    def poll(self) -> list:
+        return []
+
+
+def test_a_babbling_bus_does_not_keep_the_heartbeat_back() -> None:
+    """On the link's clock, a frame always waiting and each read taking 0.1 ms: every tick returns after its
+    read budget (half the 8 ms period), so the heartbeat leaves every 20 ms plus at most one tick -- far
+    inside the firmware's 100 ms host timeout. Before the budget, the first tick never returned (FloodBus
+    raises)."""
+    clock = Clock()
+    bus = FloodBus(clock, clock_step=0.0001)
+    svc = Service(Link(bus, clock=clock), robot=None, tracker=NoTracker())  # type: ignore[arg-type]
+    hb = svc.link.codec.message("HostHeartbeat").frame_id
+    sent_at: list[float] = []
+    while clock.t < 51.0:  # one second of ticks, 8 ms apart as a procedure runs them
+        t, n = clock.t, len(bus.sent)
+        svc.tick()
+        assert clock.t - t <= svc.period_s / 2 + 0.0002  # the read budget, and one frame
+        sent_at += [t] * sum(m.arbitration_id == hb for m in bus.sent[n:])
+        clock.t += svc.period_s
+    assert len(sent_at) >= 40  # 50 Hz, on the 12 ms ticks (8 ms apart plus a 4 ms read): one beat each 24 ms
+    assert max(b - a for a, b in itertools.pairwise(sent_at)) <= 0.020 + svc.period_s + svc.period_s / 2 + 0.0002
+    svc.link.close()
