@@ -23,6 +23,7 @@ import contextlib
 import copy
 import json
 import os
+import sys
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -150,10 +151,16 @@ def run_following(controller: str, seconds: float, root: Path, bare_seconds: flo
     for attempt in range(1, attempts + 1):
         try:
             return _run_following(controller, seconds, root / f"attempt-{attempt}", bare_seconds)
-        except (ProcedureError, WorldError):
+        except (ProcedureError, WorldError) as exc:
             if attempt == attempts:
                 raise
+            _say_retry(attempt, attempts, exc)
     raise AssertionError("unreachable")
+
+
+def _say_retry(attempt: int, attempts: int, exc: Exception) -> None:
+    """A retried preparation is said, not hidden: it is a stop the machine's load caused, and worth seeing."""
+    print(f"  preparation {attempt}/{attempts} stopped ({exc}); again on a fresh world", file=sys.stderr, flush=True)
 
 
 def _run_following(controller: str, seconds: float, root: Path, bare_seconds: float) -> LoopRun:
@@ -281,9 +288,10 @@ def bench_tracking_error() -> list[str]:
                     root = Path(tmp) / f"attempt-{attempt}"
                     out = run_scenario("tracking", root / "report", quick, str(root / "sessions"), TRACKING_HOST)
                 break
-            except (ProcedureError, WorldError):
+            except (ProcedureError, WorldError) as exc:
                 if attempt == 3:
                     raise
+                _say_retry(attempt, 3, exc)
         summary = json.loads((out / "summary.json").read_text())
     stats = summary["tracking_error_mm"]
     means = {a: stats[a]["mean"] for a in "xyz"}

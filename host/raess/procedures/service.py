@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 from raess.bus import Link, Received
-from raess.devices.robot import RobotClient
+from raess.devices.robot import RobotClient, RobotState, describe_safety
 from raess.devices.tracker import TrackerClient, TrackerFrame
 from raess.host_clock import host_uptime_ms
 
@@ -111,11 +111,18 @@ class Service:
             t = time.monotonic()
             self.robot.servo_l(pose, self.period_s)
             self.tick()
-            if self.robot.read().stopped:
-                raise ProcedureError("the robot stopped during a procedure move")
+            if (state := self.robot.read()).stopped:
+                raise ProcedureError(f"the robot stopped during a procedure move: {self._why_stopped(state)}")
             time.sleep(max(0.0, self.period_s - (time.monotonic() - t)))
         self.robot.hold()
         self.wait(0.3)
+
+    def _why_stopped(self, state: RobotState) -> str:
+        """The robot's safety status and the firmware's last safety state: which layer stopped it, and why."""
+        st = self.link.latest("SafetyState")
+        fw = (f"firmware {st.signals['State']} ({st.signals['Reason']}), run permit {st.signals['RunPermit']}"
+              if st else "no safety state from the firmware")  # fmt: skip
+        return f"robot {describe_safety(state.safety_bits)}; {fw}"
 
     def mean_pose(self, tool: str, seconds: float = 0.5) -> np.ndarray:
         """Average of a tool's tracked poses over a short dwell (position mean, rotation mean)."""
