@@ -29,7 +29,7 @@ from hilkit import wait_for
 from raess.bus import Link, open_bus
 from raess.config import load_config
 from raess.firmware import FirmwareProcess
-from raess_sim.simio import Inputs, SimIoServer
+from raess_sim.simio import Inputs, SimIoError, SimIoServer
 
 pytestmark = pytest.mark.timeout(180)  # the vcan VM (TCG) runs Python ~40x slower
 CFG = load_config()
@@ -47,6 +47,8 @@ class SimIoWorld:
 
     server: SimIoServer
     permit_changes: list[tuple[float, bool]] = field(default_factory=list)  # (monotonic, permit)
+    link_errors: list[str] = field(default_factory=list)  # the firmware went away: expected where it is killed
+    crash: BaseException | None = None  # anything else ended the thread: a broken rig, said by permit()
     _stop: threading.Event = field(default_factory=threading.Event)
 
     def start(self) -> SimIoWorld:
@@ -54,6 +56,12 @@ class SimIoWorld:
         return self
 
     def _run(self) -> None:
+        try:
+            self._serve()
+        except BaseException as exc:  # kept for the test thread: permit() raises it
+            self.crash = exc
+
+    def _serve(self) -> None:
         last: bool | None = None
         tick = 0
         while not self._stop.is_set():
@@ -61,8 +69,9 @@ class SimIoWorld:
             try:
                 self.server.send_inputs(Inputs(tick_ms=tick))
                 self.server.poll()
-            except Exception:
-                pass  # the firmware died: its permit goes stale, which is what is measured
+            except (SimIoError, OSError) as exc:  # the firmware died: its permit goes stale, which is measured
+                if not self.link_errors or self.link_errors[-1] != str(exc):
+                    self.link_errors.append(str(exc))
             permit = self.server.permit()
             if permit != last:
                 self.permit_changes.append((time.monotonic(), permit))
@@ -70,10 +79,13 @@ class SimIoWorld:
             time.sleep(0.002)
 
     def permit(self) -> bool:
+        if self.crash is not None:
+            raise AssertionError(f"the sim-I/O world thread failed: {self.crash!r}") from self.crash
         return bool(self.permit_changes) and self.permit_changes[-1][1]
 
     def dropped_after(self, t: float) -> float:
         """Seconds from ``t`` until the permit was first seen low (inf if it never was)."""
+        self.permit()  # a failed world thread is the rig's error, not a measurement
         return next((tc - t for tc, p in self.permit_changes if tc >= t and not p), float("inf"))
 
     def stop(self) -> None:

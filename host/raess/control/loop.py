@@ -365,19 +365,6 @@ class ControlLoop:
         if self._commands is not None:
             self._commands.write(json.dumps({"t": self.clock(), **rec}) + "\n")
 
-    def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> CycleStats:
-        t0 = self.clock()
-        k = 0
-        while not should_stop() and (duration is None or self.clock() - t0 < duration):
-            self.cycle()
-            k += 1
-            delay = t0 + k * self.period - self.clock()
-            # always sleep a little: under SCHED_FIFO a loop that never sleeps would starve the machine
-            time.sleep(max(delay, 0.0002))
-            if delay < -10 * self.period:
-                t0 = self.clock() - k * self.period  # far behind: resynchronise rather than burst
-        return self.stats
-
     def close(self) -> None:
         if self._commands is not None:
             self._commands.close()

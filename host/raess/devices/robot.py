@@ -112,9 +112,6 @@ class RobotClient:
         """Stop servoing with a controlled deceleration (the safe command when anything is stale)."""
         self.commands.post("servoStop", 2.0)
 
-    def stop_linear(self, deceleration: float = 2.0) -> None:
-        self.commands.post("stopL", float(deceleration))
-
     def service(self) -> None:
         """Send a pending command and take the command child's replies (``read`` does this too; never blocks)."""
         self.commands.service()

@@ -1,6 +1,6 @@
 """The robot's commands (ur-rtde's RTDEControlInterface) in a process of their own; the loop posts to it.
 
-Why a process: ur-rtde's ``servoL`` / ``servoStop`` / ``stopL`` spin, without sleeping, until the
+Why a process: ur-rtde's ``servoL`` / ``servoStop`` spin, without sleeping, until the
 controller reports ready for the next command -- every cycle for up to a controller period, and up to 3 s on
 a silent link. On the loop's thread that spin is the loop's time (500 Hz: 5.6-8.4 % deadline misses on the
 simulated OR, two cores). On a second Python thread it held the GIL while preempted and stalled the whole
@@ -8,8 +8,8 @@ host for 70-120 ms (HOST_LOST in CI). Here the spin runs in a child on the norma
 touches the loop's interpreter, as the tracker client already does for ndicapi (:mod:`raess.devices.tracker`).
 
 The parent never blocks: a command is sent when fewer than two are in flight and otherwise kept as the one
-pending command, replaced by a newer one (the newest command wins: each servoL, servoStop or stopL
-supersedes the one before it). The child takes the newest of what has arrived, so a hold posted behind a
+pending command, replaced by a newer one (the newest command wins: each servoL or servoStop supersedes
+the one before it). The child takes the newest of what has arrived, so a hold posted behind a
 spinning servoL is the next command it runs. Each reply says when the command was posted, started and
 ended (CLOCK_MONOTONIC is one clock for both processes), so the latency added here is measured, not
 assumed. A command that raises, or a child that ends, is an error the loop reads (:attr:`error`): it stops
@@ -49,8 +49,6 @@ def _run(control: Any, msg: tuple) -> Any:
         return control.servoL(*args)
     if kind == "servoStop":
         return control.servoStop(*args)
-    if kind == "stopL":
-        return control.stopL(*args)
     raise RobotCommandError(f"unknown robot command {kind!r}")
 
 

@@ -25,9 +25,6 @@ class RecordingControl:
     def servoStop(self, *args: object) -> tuple:
         return self._run("servoStop", *args)
 
-    def stopL(self, *args: object) -> tuple:
-        return self._run("stopL", *args)
-
     def stopScript(self) -> None:
         pass
 
