@@ -11,18 +11,17 @@ import time
 
 from raess.bus import Link, Received, open_bus
 from raess.config import load_config
-from raess.host_clock import host_uptime_ms
+from raess.heartbeat import Heartbeat
 
 
 def main() -> int:
     link = Link(open_bus(sys.argv[1]), load_config())
-    next_hb = next_clear = 0.0
+    beats = Heartbeat(link)
+    next_clear = 0.0
     announced = False
     while True:
         now = time.monotonic()
-        if now >= next_hb:
-            link.send("HostHeartbeat", HostState="READY", HostUptimeMs=host_uptime_ms(now))
-            next_hb = now + 0.02
+        beats.beat(now)
         r = link.poll(0.005)
         if not isinstance(r, Received) or r.name != "SafetyState":
             continue

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from raess.bus import Link, Received
+from raess.heartbeat import Heartbeat
 
 
 def wait_for(link: Link, pred: Callable[[Received], bool], timeout: float, heartbeat: bool = True) -> Received:
@@ -12,12 +13,10 @@ def wait_for(link: Link, pred: Callable[[Received], bool], timeout: float, heart
     import time
 
     deadline = time.monotonic() + timeout
-    next_hb = 0.0
-    while time.monotonic() < deadline:
-        now = time.monotonic()
-        if heartbeat and now >= next_hb:
-            link.send("HostHeartbeat", HostState="READY", HostUptimeMs=int(now * 1000) & 0xFFFFFFFF)
-            next_hb = now + 0.02
+    beats = Heartbeat(link)
+    while (now := time.monotonic()) < deadline:
+        if heartbeat:
+            beats.beat(now)
         r = link.poll(0.005)
         if isinstance(r, Received) and pred(r):
             return r

@@ -14,6 +14,7 @@ import time
 from raess.bus import Link, open_bus
 from raess.config import load_config
 from raess.devices.robot import RobotClient
+from raess.heartbeat import Heartbeat
 
 
 def main() -> int:
@@ -23,15 +24,14 @@ def main() -> int:
     robot = RobotClient(ep["robot"]["host"])
     start = robot.read().tcp_pose.copy()
     t0 = time.monotonic()
-    next_hb = next_clear = 0.0
+    beats = Heartbeat(link)
+    next_clear = 0.0
     announced = False
     k = 0
     while True:
         now = time.monotonic()
-        if now >= next_hb:
-            link.send("HostHeartbeat", HostState="FOLLOWING", HostUptimeMs=int((now - t0) * 1000))
-            next_hb = now + 0.02
-        while (r := link.poll(0.0)) is not None:
+        beats.beat(now, "FOLLOWING")
+        for _ in link.drain(0.004):
             pass
         st = link.latest("SafetyState")
         if st and st.signals["Latched"] and st.signals["Reason"] == "POWER_ON" and now >= next_clear:
@@ -46,7 +46,6 @@ def main() -> int:
                 announced = True
         k += 1
         time.sleep(max(0.0, t0 + k * 0.008 - time.monotonic()))
-        del r
 
 
 if __name__ == "__main__":

@@ -69,7 +69,7 @@ class LoopRun:
 
 def _bare_cycles(runtime, seconds: float) -> np.ndarray:
     """The baseline: per cycle, read the robot state, drain the bus, heartbeat at 50 Hz, servoL a fixed pose."""
-    from raess.host_clock import host_uptime_ms
+    from raess.heartbeat import Heartbeat
     from raess.realtime import keep_off_loop_cpu, onto_loop_cpu
 
     onto_loop_cpu()  # where the loop will run (raess.realtime.cpu_plan)
@@ -77,15 +77,13 @@ def _bare_cycles(runtime, seconds: float) -> np.ndarray:
     lookahead, gain = runtime.cfg["robot"]["servo_lookahead_s"], runtime.cfg["robot"]["servo_gain"]
     pose = robot.read().tcp_pose.copy()
     out: list[float] = []
-    next_hb, t0, k = 0.0, time.monotonic(), 0
+    beats, t0, k = Heartbeat(link), time.monotonic(), 0
     while time.monotonic() - t0 < seconds:
         ts = time.monotonic()
         robot.read()
         for _ in link.drain(period / 2):  # as the loop reads (raess.bus.Link.drain)
             pass
-        if ts >= next_hb:
-            link.send("HostHeartbeat", HostState="HOLD", HostUptimeMs=host_uptime_ms(ts))
-            next_hb = ts + 0.02
+        beats.beat(ts, "HOLD")
         robot.servo_l(pose, period, lookahead, gain)
         out.append(time.monotonic() - ts)
         k += 1

@@ -26,10 +26,14 @@ from raess.control.modes import Mode, Situation, decide
 from raess.devices.robot import RobotState, describe_safety
 from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
 from raess.geometry import matrix_to_rotvec, norm3, rotvec_to_matrix
+from raess.heartbeat import Heartbeat
 from raess.host_clock import host_uptime_ms
 from raess.instrument_estimate import InstrumentEstimate
 from raess.session import Session
 from raess.tracking.orientation import angular_allowed, angular_velocity, constrain_angular, rotation_between
+
+# what the heartbeat tells the firmware of each mode
+HOST_STATE = {Mode.FOLLOW: "FOLLOWING", Mode.CLEANING: "CLEANING", Mode.HOLD: "HOLD", Mode.STOPPED: "HOLD"}
 
 
 class TargetPolicy(Protocol):
@@ -103,7 +107,6 @@ class ControlLoop:
     limits: list[SpeedLimit] = field(default_factory=list)
     endoscope: EndoscopeState | None = None
     cleaning: LensCleaning | None = None
-    _next_hb: float = 0.0
     _right_presses: int | None = None
     _instrument_rot: np.ndarray = field(default_factory=lambda: np.eye(3))
     _holding: bool = False
@@ -126,6 +129,7 @@ class ControlLoop:
         self.period = 1.0 / rate
         if self.session is not None:
             self._commands = open(self.session.dir / "commands.jsonl", "a", buffering=1)  # noqa: SIM115
+        self._beats = Heartbeat(self.link)
         self.estimate.gate_mm = float(self.cfg["tracking"]["dead_zone_high_mm"])  # outliers: the dead zone's eps_DH
 
     # ---- inputs ---------------------------------------------------------------------------------
@@ -156,10 +160,7 @@ class ControlLoop:
             self._tracker_frame = frame.frame
 
     def _heartbeat(self, now: float) -> None:
-        if now >= self._next_hb:
-            state = {Mode.FOLLOW: "FOLLOWING", Mode.CLEANING: "CLEANING", Mode.HOLD: "HOLD", Mode.STOPPED: "HOLD"}
-            self.link.send("HostHeartbeat", HostState=state[self.mode], HostUptimeMs=host_uptime_ms(now))
-            self._next_hb = now + 1.0 / 50  # 50 Hz (architecture note, timing budget)
+        self._beats.beat(now, HOST_STATE[self.mode])
 
     def situation(self, robot: RobotState, now: float) -> Situation:
         link = self.link

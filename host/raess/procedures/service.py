@@ -19,7 +19,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from raess.bus import Link, Received
 from raess.devices.robot import RobotClient, RobotState, describe_safety
 from raess.devices.tracker import TrackerClient, TrackerFrame
-from raess.host_clock import host_uptime_ms
+from raess.heartbeat import Heartbeat
 
 
 class ProcedureError(RuntimeError):
@@ -34,13 +34,12 @@ class Service:
     period_s: float = 0.008
     frames: list[TrackerFrame] = field(default_factory=list)
     on_frame: list[Callable[[Received], None]] = field(default_factory=list)
-    _next_hb: float = 0.0
+
+    def __post_init__(self) -> None:
+        self._beats = Heartbeat(self.link)
 
     def tick(self) -> None:
-        now = self.link.clock()  # time.monotonic, unless a test drives the link's clock
-        if now >= self._next_hb:
-            self.link.send("HostHeartbeat", HostState="READY", HostUptimeMs=host_uptime_ms(now))
-            self._next_hb = now + 0.02
+        self._beats.beat(self.link.clock())  # time.monotonic, unless a test drives the link's clock
         for r in self.link.drain(self.period_s / 2):  # never so long that the heartbeat is late (Link.drain)
             if isinstance(r, Received):
                 for f in self.on_frame:
