@@ -3,9 +3,10 @@
 Each runs on its own simulated OR (world, native firmware, host) while following the wander hand. The safe
 reaction is judged on the world's own record: the TCP at rest within the allowance, the host's mode and
 reason recorded, no stop of the firmware (nothing else is wrong). The tracker client reconnects by itself
-once the cable is back (raess.devices.tracker) and, the dead-man pedal still held, following resumes; the
-robot's RTDE clients are not reconnected (the host holds until restarted). A robot command client that
-dies is a stop, not a hold: the host can no longer hold the robot itself, so it asks the firmware to stop.
+once the cable is back (raess.devices.tracker) and, the dead-man pedal still held, following resumes; so do
+the robot's RTDE clients (raess.devices.robot: a new state interface, a fresh command process). A robot
+command client that dies is a stop, not a hold: the host can no longer hold the robot itself, so it asks
+the firmware to stop.
 """
 
 from __future__ import annotations
@@ -33,7 +34,19 @@ def orr(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[OperatingRoo
 
 def modes(orr: OperatingRoom, after: float) -> list[dict]:
     recs = [json.loads(x) for x in (orr.session / "commands.jsonl").read_text().splitlines() if '"event"' in x]
-    return [r for r in recs if r["t"] >= after and r["event"] in ("mode", "tracker_error", "tracker_reconnected")]
+    kinds = ("mode", "tracker_error", "tracker_reconnected", "robot_state_reconnected", "robot_commands_restart")
+    return [r for r in recs if r["t"] >= after and r["event"] in kinds]
+
+
+def resumed_after(orr: OperatingRoom, t0: float, timeout: float = 15.0) -> float | None:
+    """World time at which the TCP was following again (moving), or None within ``timeout``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        time.sleep(0.5)
+        now = orr.world_t()
+        if orr.record().max_speed(now - 0.5, now) > MOVING_MM_S:
+            return now
+    return None
 
 
 def following(orr: OperatingRoom) -> tuple[float, float]:
@@ -59,13 +72,7 @@ def test_tracker_cable_pulled_holds_at_rest(orr: OperatingRoom, catalogue: Catal
     t0, mono = following_then(orr, "tracker_disconnect", seconds=2.0)
     time.sleep(2.5)
     rec = orr.record()
-    resumed_at = None
-    deadline = time.monotonic() + 15.0
-    while resumed_at is None and time.monotonic() < deadline:
-        time.sleep(0.5)
-        now = orr.world_t()
-        if orr.record().max_speed(now - 0.5, now) > MOVING_MM_S:
-            resumed_at = now
+    resumed_at = resumed_after(orr, t0)
     a = orr.allow.tracker_s
     rest = rest_after(rec, t0, t0 + 2.0)
     v = rec.max_speed(t0 + a, t0 + 2.0)
@@ -84,22 +91,35 @@ def test_tracker_cable_pulled_holds_at_rest(orr: OperatingRoom, catalogue: Catal
 
 @pytest.mark.timeout(120, func_only=True)
 @pytest.mark.parametrize("orr", ["rtde"], indirect=True)
-def test_rtde_connection_lost_holds_at_rest(orr: OperatingRoom, catalogue: Catalogue) -> None:
-    t0, mono = following_then(orr, "rtde_drop")
-    time.sleep(2.5)
+def test_rtde_connection_lost_stops_through_the_firmware_and_reconnects(
+    orr: OperatingRoom, catalogue: Catalogue
+) -> None:
+    """The robot's cable out for 2 s: the host can no longer hold the robot itself, so it stops it through the
+    firmware (latched), TCP at rest. Once the cable is back the host rebuilds its state interface and command
+    process; the stop stays until the operator clears it, and then it follows again."""
+    t0, mono = following_then(orr, "rtde_drop", seconds=2.0)
+    time.sleep(4.0)
     rec = orr.record()
     a = orr.allow.rtde_s
     rest = rest_after(rec, t0, t0 + 2.0)
-    v = rec.max_speed(t0 + a, t0 + 2.0)
-    held = [m for m in modes(orr, mono) if m.get("reason") == "robot state stale"]
+    v = rec.max_speed(t0 + a, t0 + 4.0)
+    stopped = [m for m in modes(orr, mono) if m.get("mode") == "STOPPED" and "RTDE connection" in m.get("reason", "")]
+    events = [m["event"] for m in modes(orr, mono)]
     drops = rec.events("rtde_drop")
     cut = drops[-1]["clients"] if drops else 0
-    catalogue.add("RTDE connection lost", "hold (robot state stale): TCP at rest", rest, a,
-                  v < AT_REST_MM_S and bool(held), f"{cut} connections cut")  # fmt: skip
+    latched = orr.ctl.call("status")  # after the reconnection: still stopped (no self-clear)
+    orr.start_following()  # the operator clears the stop, the surgeon re-engages the pedal
+    resumed_at = resumed_after(orr, orr.world_t())
+    back = "never" if resumed_at is None else f"{resumed_at - t0:.1f} s after the cut, once cleared"
+    ok = v < AT_REST_MM_S and bool(stopped) and not latched["permit"] and resumed_at is not None
+    catalogue.add("RTDE connection lost (cable, 2 s)", "stop through the firmware: TCP at rest; reconnects", rest, a,
+                  ok, f"{cut} connections cut; following again {back}")  # fmt: skip
     assert cut >= 2, f"the world cut fewer RTDE connections than the host holds (receive, control): {drops}"
     assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s with RTDE lost (from {a * 1000:.0f} ms)"
-    assert held, "the host recorded no HOLD on the stale robot state"
-    assert orr.ctl.call("status")["permit"], "the firmware stopped although only the robot link was lost"
+    assert stopped, f"the host did not stop on the lost robot link: {modes(orr, mono)}"
+    assert not latched["permit"], f"the stop cleared itself after the reconnection: {latched}"
+    assert "robot_state_reconnected" in events and "robot_commands_restart" in events, events
+    assert resumed_at is not None, f"not following after the operator's clear: {modes(orr, mono)}"
 
 
 @pytest.mark.timeout(120, func_only=True)

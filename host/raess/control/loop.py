@@ -159,6 +159,12 @@ class ControlLoop:
             self.estimate.add_position(frame.rx_time, world[:3, 3])
             self._tracker_frame = frame.frame
 
+    def _robot_events(self) -> None:
+        """The robot client's reconnections (raess.devices.robot), recorded as they happen."""
+        events = getattr(self.robot, "events", None)
+        while events:
+            self._record(events.pop(0))
+
     def _heartbeat(self, now: float) -> None:
         self._beats.beat(now, HOST_STATE[self.mode])
 
@@ -203,6 +209,7 @@ class ControlLoop:
         t_start = self.clock()
         robot = self.robot.read()
         t_read = self.clock()
+        self._robot_events()
         self._drain_bus()
         t_bus = self.clock()
         self._drain_tracker()

@@ -55,7 +55,7 @@ class Devices:
         # the clients' threads (ur-rtde's receiver, the operator socket) inherit this thread's CPUs
         session.event("cpu", text=keep_off_loop_cpu())
         link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
-        robot = RobotClient(endpoints["robot"]["host"])
+        robot = RobotClient(endpoints["robot"]["host"], reconnect_interval_s=cfg["robot"]["reconnect_interval_s"])
         session.event("robot_commands", text="ur-rtde's control interface in its own process", pid=robot.commands.pid)
         trk = endpoints["tracker"]
         tracker_cfg: dict[str, Any] = {"romfiles": romfiles}

@@ -9,6 +9,8 @@ from the controller's own ``timestamp`` (its clock), with the bus's sender-clock
 from __future__ import annotations
 
 import contextlib
+import socket
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,6 +25,16 @@ from raess.freshness import SenderClock
 NORMAL, REDUCED, PROTECTIVE, RECOVERY, SAFEGUARD = 1 << 0, 1 << 1, 1 << 2, 1 << 3, 1 << 4
 SYSTEM_ESTOP, ROBOT_ESTOP, EMERGENCY, VIOLATION, FAULT, STOPPED_DUE_TO_SAFETY = (1 << b for b in range(5, 11))
 STOP_BITS = PROTECTIVE | SAFEGUARD | SYSTEM_ESTOP | ROBOT_ESTOP | EMERGENCY | VIOLATION | FAULT
+
+
+RTDE_PORT = 30004
+
+
+def ur_rtde_receive(host: str, frequency_hz: float) -> Any:
+    """The real state client (ur-rtde's RTDEReceiveInterface)."""
+    import rtde_receive
+
+    return rtde_receive.RTDEReceiveInterface(host, frequency_hz)
 
 
 def describe_safety(bits: int) -> str:
@@ -56,20 +68,31 @@ class RobotState:
 class RobotClient:
     """The robot's state read on the caller's thread (RTDEReceiveInterface: it copies values a C++ thread keeps);
     its commands posted to :class:`raess.devices.robot_commands.CommandProcess`, which runs
-    RTDEControlInterface in a process of its own (ur-rtde spins in every command). ``receive`` and
-    ``command_factory``: stand-ins for ur-rtde's, for tests."""
+    RTDEControlInterface in a process of its own (ur-rtde spins in every command). ``receive`` /
+    ``receive_factory`` and ``command_factory``: stand-ins for ur-rtde's, for tests.
+
+    A cut RTDE connection is reconnected, at most every ``reconnect_interval_s`` (ur-rtde 1.6.5 recovers
+    neither side by itself): the state side from a thread, the commands in their process (:meth:`_recover`).
+    What happened is in :attr:`events`, for the loop's record."""
 
     def __init__(
         self, host: str, frequency_hz: float = -1.0, *, clock: Any = time.monotonic, receive: Any = None,
-        command_factory: Callable[[str], Any] = ur_rtde_control,
+        receive_factory: Callable[[str, float], Any] | None = None,
+        command_factory: Callable[[str], Any] = ur_rtde_control, reconnect_interval_s: float = 1.0,
     ) -> None:  # fmt: skip
         self.host = host
+        self.frequency_hz = frequency_hz
         self.clock = clock
         if receive is None:
-            import rtde_receive
-
-            receive = rtde_receive.RTDEReceiveInterface(host, frequency_hz)
+            receive_factory = receive_factory or ur_rtde_receive
+            receive = receive_factory(host, frequency_hz)
         self.receive = receive
+        self._receive_factory = receive_factory
+        self.reconnect_interval_s = reconnect_interval_s
+        self._next_try = 0.0
+        self._reconnecting: threading.Thread | None = None
+        self._state_came_back = False
+        self.events: list[dict[str, Any]] = []  # reconnections, for the loop's record (it takes them)
         self.commands = CommandProcess(host, command_factory)
         try:
             self.commands.start()
@@ -95,7 +118,55 @@ class RobotClient:
             now,
         )
         self._last = st
+        self._recover(st, now)
         return st
+
+    def _recover(self, st: RobotState, now: float) -> None:
+        """Reconnect what a cut RTDE connection left dead. The state side: ur-rtde's constructor holds the GIL
+        until the controller answers (forever, measured, for one that accepts and says nothing), so a thread
+        first connects a plain socket (no GIL held while it waits) and only then builds a new interface
+        (~5 ms on loopback), which replaces the dead one. The command side: a fresh command process
+        (:meth:`CommandProcess.restart`, never blocking) after the state was reconnected (one cable: measured,
+        ur-rtde's control interface then returned True to every servoL while its writes failed and the robot
+        stood still), and whenever the commands return False (its script stopped) while the robot is normal."""
+        if self._state_came_back:  # one cable: the commands' connection was cut with the state's
+            self._state_came_back = False
+            self._restart_commands("the state link was cut")
+            return
+        if now < self._next_try or self._reconnecting is not None:
+            return
+        connected = getattr(self.receive, "isConnected", lambda: True)()
+        if not connected and self._receive_factory is not None:
+            self._next_try = now + self.reconnect_interval_s
+            self._reconnecting = threading.Thread(target=self._reconnect_receive, name="rtde-reconnect", daemon=True)
+            self._reconnecting.start()
+        elif connected and self.commands.refused and st.safety_bits & NORMAL and not st.stopped:
+            self._next_try = now + self.reconnect_interval_s
+            self._restart_commands("commands refused")
+
+    def _restart_commands(self, why: str) -> None:
+        self.commands.restart()
+        self.events.append({"event": "robot_commands_restart", "text": why, "pid": self.commands.pid})
+
+    def _reconnect_receive(self) -> None:
+        from raess.realtime import normal_scheduling
+
+        normal_scheduling()  # started from the loop's thread: not at its priority (keeps its CPU, see there)
+        try:
+            factory = self._receive_factory
+            assert factory is not None
+            with socket.create_connection((self.host, RTDE_PORT), timeout=self.reconnect_interval_s):
+                pass  # the controller is there and accepts
+            fresh = factory(self.host, self.frequency_hz)
+        except Exception as exc:  # unreachable, refused, or ur-rtde's own error: tried again later
+            self.events.append({"event": "robot_state_reconnect_failed", "error": f"{type(exc).__name__}: {exc}"})
+        else:
+            self._sender = SenderClock()  # the controller's clock, afresh (it may have restarted)
+            self._state_came_back = True  # first: the commands restart from the loop's thread (not thread-safe)
+            self.receive = fresh  # the loop's next read takes it; the dead interface goes with its last reference
+            self.events.append({"event": "robot_state_reconnected"})
+        finally:
+            self._reconnecting = None
 
     def age(self, now: float | None = None) -> float:
         """Age (s, controller clock) of the newest state; infinite before the first."""
@@ -118,9 +189,18 @@ class RobotClient:
 
     @property
     def command_error(self) -> str | None:
-        """Why the robot cannot be commanded (a command raised, or the command process ended); None if it can."""
+        """Why the robot cannot be commanded -- a command raised, the command process ended, or the RTDE
+        connection is lost (ur-rtde says so: a cut, not a slow stream, which is a stale state and a hold);
+        None if it can. With the link gone the host cannot hold the robot itself: the loop stops it through
+        the firmware (raess.control.loop), and a reconnection does not clear that stop."""
         self.commands.service()
-        return self.commands.error
+        if self.commands.error is not None:
+            return self.commands.error
+        if not getattr(self.receive, "isConnected", lambda: True)():
+            return "the robot's RTDE connection is lost"
+        if self._state_came_back or self.commands.starting:
+            return "the robot command client is restarting (after a lost connection)"
+        return None
 
     def close(self) -> None:
         self.commands.close()

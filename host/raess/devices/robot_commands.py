@@ -53,11 +53,17 @@ def _run(control: Any, msg: tuple) -> Any:
 
 
 def _child(conn: Connection, host: str, factory: Callable[[str], Any]) -> None:
-    try:
-        control = factory(host)
-    except Exception as exc:
-        conn.send(("error", f"{type(exc).__name__}: {exc}"))
-        return
+    for attempt in (1, 2):
+        try:
+            control = factory(host)
+            break
+        except Exception as exc:
+            # A restart finds the killed child's script still running: ur-rtde's constructor stops it, then
+            # asks the dashboard to stop it too, which fails ("Failed to execute: stop": already stopped,
+            # measured on the simulator). A second construction finds nothing running and uploads its own.
+            if attempt == 2:
+                conn.send(("error", f"{type(exc).__name__}: {exc}"))
+                return
     conn.send(("ready",))
     try:
         while True:
@@ -104,8 +110,11 @@ class CommandProcess:
         self._seq = 0
         self._in_flight: dict[int, str] = {}  # seq -> kind, sent and not yet answered
         self._pending: tuple | None = None
+        self._starting = False  # a restarted child not yet ready (commands wait, the newest pending)
+        self.restarts: list[bool] = []  # each restart's outcome (True: a fresh control interface is up)
+        self.refused = False  # the newest motion command returned False
 
-    def start(self, timeout: float = 30.0) -> CommandProcess:
+    def _spawn(self) -> None:
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(target=_child, args=(child, self.host, self.factory), daemon=True,
@@ -113,6 +122,9 @@ class CommandProcess:
         with unprivileged_children():  # the spin belongs on the normal scheduler (raess.realtime.normal_priority)
             self._proc.start()
         child.close()
+
+    def start(self, timeout: float = 30.0) -> CommandProcess:
+        self._spawn()
         if not self._conn.poll(timeout):
             self._kill()
             raise RobotCommandError(f"the robot command client ({self.host}) did not start within {timeout} s")
@@ -136,12 +148,39 @@ class CommandProcess:
         self._pending = msg
         self.service()
 
+    @property
+    def starting(self) -> bool:
+        """A restarted child is not ready yet."""
+        return self._starting
+
+    def restart(self) -> None:
+        """A fresh child with a fresh control interface, for a cut connection; never blocks (the child gets
+        ready while :meth:`service` runs; commands posted meanwhile wait, the newest pending). ur-rtde's own
+        ``reconnect`` after a cut returned False once and then hung in its child (measured): a new process is
+        the path every start already takes. The old child is killed (it may be stuck in ur-rtde)."""
+        self._kill()
+        with contextlib.suppress(OSError):
+            self._conn.close()
+        self._in_flight.clear()
+        self.error, self.refused = None, False
+        self._spawn()
+        self._starting = True
+
     def service(self) -> None:
         """Take the child's replies; send the pending command once there is room."""
         if self.error is not None and not self._proc.is_alive():
             self._pending = None
             return
         try:
+            if self._starting:
+                if not self._conn.poll():
+                    return
+                msg = self._conn.recv()
+                self._starting = False
+                self.restarts.append(msg[0] == "ready")
+                if msg[0] != "ready":
+                    self.error = f"the robot command client ({self.host}) failed to restart: {msg[1]}"
+                    return
             while self._conn.poll():
                 self._reply(self._conn.recv())
             if self._pending is not None and len(self._in_flight) < MAX_IN_FLIGHT:
@@ -149,7 +188,7 @@ class CommandProcess:
                 self._conn.send(msg)
                 self._in_flight[msg[1]] = msg[0]
         except (EOFError, OSError):
-            self.error = f"the robot command process ended (exit code {self._proc.exitcode})"
+            self.error = self.error or f"the robot command process ended (exit code {self._proc.exitcode})"
             self._pending = None
 
     def _reply(self, msg: tuple) -> None:
@@ -160,6 +199,8 @@ class CommandProcess:
         for s in answered:
             del self._in_flight[s]
         self.timings.append(CommandTiming(name, t_start - t_post, t_end - t_start))
+        if kind == "done":
+            self.refused = result is False  # ur-rtde: False when its script is not running (a cut connection)
         if kind == "failed":
             self.error = str(result)
         else:
@@ -168,7 +209,7 @@ class CommandProcess:
     def idle(self) -> bool:
         """Nothing pending or in flight (every command posted so far has been answered), in a live process."""
         self.service()
-        return self._pending is None and not self._in_flight and self._proc.is_alive()
+        return self._pending is None and not self._starting and not self._in_flight and self._proc.is_alive()
 
     def wait_idle(self, timeout: float) -> bool:
         """Block until every posted command has been answered (for procedures and tests, not the loop)."""

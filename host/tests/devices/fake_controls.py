@@ -32,5 +32,18 @@ class RecordingControl:
         pass
 
 
+class CutControl(RecordingControl):
+    """The first one built (no file at ``marker`` yet) has a cut connection: every command returns False, as
+    ur-rtde's do once its script stopped. The ones built after it (a restarted process) work."""
+
+    def __init__(self, host: str, marker: str) -> None:
+        super().__init__(host)
+        self.cut = not os.path.exists(marker)
+        open(marker, "a").close()
+
+    def _run(self, name: str, *args: object) -> tuple | bool:
+        return False if self.cut else super()._run(name, *args)
+
+
 def refusing_control(host: str) -> RecordingControl:
     raise RuntimeError(f"could not connect to the controller at {host}")

@@ -57,3 +57,36 @@ def test_a_silent_robot_is_stale(rig) -> None:
     _, client = rig
     client.read()
     assert client.age(now=client.clock() + 0.5) >= 0.45
+
+
+def test_a_cut_rtde_connection_is_reconnected_on_both_sides_and_recorded() -> None:
+    """A pulled cable, out for 1 s: ur-rtde recovers neither side by itself (measured: the state froze; the
+    commands returned True while their writes failed). The client tries the state again every interval
+    (failures recorded), builds a new state interface once the controller answers, then a fresh command
+    process; servoL moves the TCP again."""
+    host = "127.0.0.42"
+    sim = UR5SimProcess(host, "3.15", permit_timeout_s=0.05).start()
+    sim.feed_permit(True, 0.005)
+    client = RobotClient(host, reconnect_interval_s=0.2)
+    try:
+        start = client.read().tcp_pose.copy()
+        assert sim.call("drop_rtde_clients", 1.0) == 2  # and refused for 1 s: the cable still out
+        target = start.copy()
+        target[2] += 0.01
+        moved, deadline = False, time.monotonic() + 10
+        while time.monotonic() < deadline and not moved:
+            st = client.read()
+            if client.age() < 0.05:
+                client.servo_l(target, 0.008)
+            moved = np.linalg.norm(st.tcp_pose[:3] - start[:3]) > 5e-3
+            time.sleep(0.008)
+        kinds = [e["event"] for e in client.events]
+        k = kinds.index("robot_state_reconnected")
+        assert k >= 1 and set(kinds[:k]) == {"robot_state_reconnect_failed"}, client.events  # while it was out
+        assert kinds[k + 1 :] == ["robot_commands_restart"], client.events
+        assert client.commands.restarts == [True], client.commands.error
+        assert moved, f"the TCP did not move after the reconnection: {client.events}"
+        assert client.command_error is None
+    finally:
+        client.close()
+        sim.stop()

@@ -8,7 +8,7 @@ import os
 import time
 
 import pytest
-from fake_controls import RecordingControl, refusing_control
+from fake_controls import CutControl, RecordingControl, refusing_control
 from raess.devices.robot_commands import CommandProcess, RobotCommandError
 from raess.realtime import try_realtime
 
@@ -104,3 +104,120 @@ def test_a_vanished_command_process_is_an_error_and_posting_still_returns() -> N
 def test_a_controller_that_refuses_is_a_clear_error() -> None:
     with pytest.raises(RobotCommandError, match=r"failed to start: RuntimeError: could not connect .* test"):
         CommandProcess("test", refusing_control).start()
+
+
+def test_a_restart_never_blocks_keeps_the_newest_command_and_then_runs_it(tmp_path) -> None:
+    """A cut connection: commands return False (ur-rtde's script stopped). restart() returns at once; the
+    servoLs posted while the fresh child starts wait, the newest pending, and run once it is up."""
+    cmds = CommandProcess("test", functools.partial(CutControl, marker=str(tmp_path / "cut"))).start()
+    try:
+        cmds.post("servoStop", 2.0)
+        assert cmds.wait_idle(5.0) and cmds.refused and cmds.last_result is False
+        old = cmds.pid
+        t0 = time.monotonic()
+        cmds.restart()
+        for k in range(50):
+            cmds.post("servoL", [0.1, -0.4, 0.3 + k * 1e-6, 0.0, 3.1, 0.0], 0.0, 0.0, 0.008, 0.1, 300.0)
+        assert time.monotonic() - t0 < 0.5  # the child's start (imports, ur-rtde) is not the caller's time
+        assert cmds.wait_idle(10.0)
+        assert cmds.restarts == [True] and cmds.pid != old
+        assert not cmds.refused and cmds.last_result[0] == "servoL" and cmds.last_result[1][0][2] == 0.3 + 49e-6
+        assert cmds.error is None
+    finally:
+        cmds.close()
+
+
+class FakeReceive:
+    """ur-rtde's state interface: a normal robot whose controller clock runs; ``connected`` as ur-rtde says."""
+
+    def __init__(self, connected: bool = True, bits: int = 1) -> None:
+        self.connected, self.bits, self.t0 = connected, bits, time.monotonic()
+
+    def isConnected(self) -> bool:
+        return self.connected
+
+    def getTimestamp(self) -> float:
+        return time.monotonic() - self.t0 if self.connected else 0.0
+
+    def getActualTCPPose(self) -> list[float]:
+        return [0.1, -0.4, 0.3, 0.0, 3.1, 0.0]
+
+    def getActualTCPSpeed(self) -> list[float]:
+        return [0.0] * 6
+
+    def getActualQ(self) -> list[float]:
+        return [0.0] * 6
+
+    def getSafetyStatusBits(self) -> int:
+        return self.bits
+
+    def disconnect(self) -> None:
+        pass
+
+
+def test_the_client_restarts_refused_commands_only_while_the_robot_is_normal(tmp_path) -> None:
+    from raess.devices.robot import NORMAL, SAFEGUARD, RobotClient
+
+    receive = FakeReceive(bits=NORMAL | SAFEGUARD)
+    cut = functools.partial(CutControl, marker=str(tmp_path / "cut"))
+    client = RobotClient("test", receive=receive, command_factory=cut, reconnect_interval_s=0.05)
+    try:
+        client.hold()
+        assert client.commands.wait_idle(5.0) and client.commands.refused
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:  # a safeguard stop: refused commands are the stop's, not a cut link
+            client.read()
+            time.sleep(0.01)
+        assert client.commands.restarts == [] and client.events == []
+        receive.bits = NORMAL
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not client.commands.restarts:
+            client.read()
+            time.sleep(0.01)
+        assert client.commands.restarts == [True]
+        assert [e["event"] for e in client.events] == ["robot_commands_restart"]
+        client.hold()
+        assert client.commands.wait_idle(5.0) and not client.commands.refused
+    finally:
+        client.close()
+
+
+@pytest.mark.parametrize("listening", [True, False])
+def test_a_lost_state_connection_is_rebuilt_once_the_controller_answers(listening: bool) -> None:
+    """isConnected() False: a thread connects a plain socket first (ur-rtde's constructor would hold the GIL
+    until the controller answers), then builds a new interface that replaces the dead one; nothing there is
+    a recorded failure, tried again only after the interval."""
+    import socket
+
+    from raess.devices.robot import RTDE_PORT, RobotClient
+
+    host = "127.0.0.43" if listening else "127.0.0.44"
+    server = socket.create_server((host, RTDE_PORT)) if listening else None
+    built: list[FakeReceive] = []
+
+    def factory(h: str, hz: float) -> FakeReceive:
+        built.append(FakeReceive())
+        return built[-1]
+
+    dead = FakeReceive(connected=False)
+    client = RobotClient(host, receive=dead, receive_factory=factory, command_factory=RecordingControl,
+                         reconnect_interval_s=0.5)  # fmt: skip
+    try:
+        assert client.command_error == "the robot's RTDE connection is lost"  # a cut is a stop, not a hold
+        end = time.monotonic() + 0.4  # within one interval: one attempt
+        while time.monotonic() < end:
+            client.read()
+            time.sleep(0.01)
+        kinds = [e["event"] for e in client.events]
+        if listening:
+            assert kinds == ["robot_state_reconnected", "robot_commands_restart"]  # one cable: both were cut
+            assert client.receive is built[0] and client.age() < 0.1
+            assert client.commands.wait_idle(10.0) and client.command_error is None  # the fresh command process
+        else:
+            assert kinds == ["robot_state_reconnect_failed"] and client.receive is dead and not built
+            assert "refused" in client.events[0]["error"].lower(), client.events
+            assert client.command_error == "the robot's RTDE connection is lost"
+    finally:
+        client.close()
+        if server is not None:
+            server.close()

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import struct
 import threading
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -81,6 +82,7 @@ class RTDEServer:
         self._owners: dict[str, _Session] = {}  # input field -> session that set it up
         self._lock = threading.Lock()
         self.text_messages: list[str] = []
+        self._unplugged_until = 0.0
 
     def start(self) -> None:
         self._server.start()
@@ -89,10 +91,12 @@ class RTDEServer:
         self._server.stop()
 
     # --- data out (called by the tick thread after every controller cycle) ---------------------------
-    def drop_clients(self) -> int:
-        """Fault hook: every RTDE connection is cut (a pulled network cable); returns how many were."""
+    def drop_clients(self, seconds: float = 0.0) -> int:
+        """Fault hook: every RTDE connection is cut (a pulled network cable) and, for ``seconds``, every new one
+        closed at once (the cable still out); returns how many were cut."""
         with self._lock:
             clients = [s.client for s in self._sessions]
+            self._unplugged_until = time.monotonic() + seconds
         for c in clients:
             c.close()
         return len(clients)
@@ -111,6 +115,9 @@ class RTDEServer:
 
     # --- one client ------------------------------------------------------------------------------------
     def _handle(self, client: Client) -> None:
+        if time.monotonic() < self._unplugged_until:
+            client.close()
+            return
         sess = _Session(client)
         with self._lock:
             self._sessions.append(sess)

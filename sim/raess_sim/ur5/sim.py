@@ -194,6 +194,10 @@ class UR5Sim:
     def trigger_protective_stop(self, reason: str = "external") -> None:
         self.ctrl.trigger_protective_stop(reason)
 
+    def drop_rtde_clients(self, seconds: float = 0.0) -> int:
+        """Fault: every RTDE connection cut (a pulled network cable), new ones refused for ``seconds``."""
+        return self.rtde.drop_clients(seconds)
+
     # --- ground truth -----------------------------------------------------------------------------------
     def tcp_pose(self) -> Vec:
         """Actual TCP pose [x, y, z, rx, ry, rz] in the base frame (m, rotation vector)."""

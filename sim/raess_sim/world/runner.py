@@ -181,8 +181,9 @@ class WorldProcess:
         self.world.event("tracker_disconnect", seconds=seconds)
 
     def _rtde_drop(self, r: dict[str, Any]) -> None:
-        n = self.ur5.rtde.drop_clients()
-        self.world.event("rtde_drop", clients=n)
+        seconds = float(r.get("seconds", 0.0))
+        n = self.ur5.drop_rtde_clients(seconds)
+        self.world.event("rtde_drop", clients=n, seconds=seconds)
 
     def run(self) -> int:
         from raess.realtime import try_realtime
