@@ -53,10 +53,12 @@ def following(orr: OperatingRoom) -> tuple[float, float]:
     """Follow for 3 s; returns (world t, host monotonic t) at which the fault may come."""
     orr.start_following()
     time.sleep(3.0)
-    t0 = orr.world_t()
-    moving = orr.record().max_speed(t0 - 1.0, t0)
+    now = orr.world_t()
+    moving = orr.record().max_speed(now - 1.0, now)
     assert moving > MOVING_MM_S, f"the robot was not following before the fault ({moving:.2f} mm/s)"
-    return t0, time.monotonic()
+    # the fault's time is read after the check: reading the record takes long on a loaded machine (a CI run
+    # measured the reaction from before it and saw the robot still following, 0.4 s before the fault)
+    return orr.world_t(), time.monotonic()
 
 
 def following_then(orr: OperatingRoom, call: str, **kw: object) -> tuple[float, float]:
@@ -127,7 +129,8 @@ def test_rtde_connection_lost_stops_through_the_firmware_and_reconnects(
 def test_robot_command_process_killed_stops_through_the_firmware(orr: OperatingRoom, catalogue: Catalogue) -> None:
     """ur-rtde's control interface runs in a process of its own (raess.devices.robot_commands); killed while
     following, the host records the loss, goes STOPPED and has the firmware latch a stop (the run permit
-    drops); the robot is at rest and nothing clears the stop by itself."""
+    drops); the robot is at rest and nothing clears the stop by itself. The host starts a fresh command
+    client; after the operator's clear it follows again."""
     events = [json.loads(x) for x in (orr.session / "events.jsonl").read_text().splitlines()]
     pid = int(next(e["pid"] for e in events if e["kind"] == "robot_commands"))
     t0, mono = following(orr)
@@ -152,3 +155,7 @@ def test_robot_command_process_killed_stops_through_the_firmware(orr: OperatingR
     assert not permit, "the firmware did not stop (no StopRequest from the host)"
     assert not still, "the stop cleared by itself"
     assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s with the command client gone (from {a * 1000:.0f} ms)"
+    restarts = [r for r in recs if r["event"] == "robot_commands_restart"]
+    assert restarts and restarts[0]["pid"] != pid, f"no fresh command client: {recs[:8]}"
+    orr.start_following()  # the operator clears the stop, the surgeon re-engages the pedal
+    assert resumed_after(orr, orr.world_t()) is not None, "not following after the operator's clear"

@@ -92,6 +92,7 @@ class RobotClient:
         self._next_try = 0.0
         self._reconnecting: threading.Thread | None = None
         self._state_came_back = False
+        self._restart_why = ""
         self.events: list[dict[str, Any]] = []  # reconnections, for the loop's record (it takes them)
         self.commands = CommandProcess(host, command_factory)
         try:
@@ -128,7 +129,8 @@ class RobotClient:
         (~5 ms on loopback), which replaces the dead one. The command side: a fresh command process
         (:meth:`CommandProcess.restart`, never blocking) after the state was reconnected (one cable: measured,
         ur-rtde's control interface then returned True to every servoL while its writes failed and the robot
-        stood still), and whenever the commands return False (its script stopped) while the robot is normal."""
+        stood still); after a command raised or the process ended; and whenever the commands return False (its
+        script stopped) while the robot is normal. A restart clears no stop: the firmware's stays latched."""
         if self._state_came_back:  # one cable: the commands' connection was cut with the state's
             self._state_came_back = False
             self._restart_commands("the state link was cut")
@@ -140,11 +142,15 @@ class RobotClient:
             self._next_try = now + self.reconnect_interval_s
             self._reconnecting = threading.Thread(target=self._reconnect_receive, name="rtde-reconnect", daemon=True)
             self._reconnecting.start()
+        elif connected and self.commands.error is not None:  # a command raised, or the process ended
+            self._next_try = now + self.reconnect_interval_s
+            self._restart_commands(f"the command client failed: {self.commands.error}")
         elif connected and self.commands.refused and st.safety_bits & NORMAL and not st.stopped:
             self._next_try = now + self.reconnect_interval_s
             self._restart_commands("commands refused")
 
     def _restart_commands(self, why: str) -> None:
+        self._restart_why = why
         self.commands.restart()
         self.events.append({"event": "robot_commands_restart", "text": why, "pid": self.commands.pid})
 
@@ -198,8 +204,10 @@ class RobotClient:
             return self.commands.error
         if not getattr(self.receive, "isConnected", lambda: True)():
             return "the robot's RTDE connection is lost"
-        if self._state_came_back or self.commands.starting:
-            return "the robot command client is restarting (after a lost connection)"
+        if self._state_came_back:
+            return "the robot command client is restarting: the state link was cut"
+        if self.commands.starting:
+            return f"the robot command client is restarting: {self._restart_why}"
         return None
 
     def close(self) -> None:

@@ -221,3 +221,31 @@ def test_a_lost_state_connection_is_rebuilt_once_the_controller_answers(listenin
         client.close()
         if server is not None:
             server.close()
+
+
+def test_a_killed_command_process_is_an_error_then_restarted() -> None:
+    """The loop reads the error (and stops the robot through the firmware); one interval later the client
+    starts a fresh command process, so once the operator has cleared the stop the robot can be commanded."""
+    import signal
+
+    from raess.devices.robot import RobotClient
+
+    client = RobotClient("test", receive=FakeReceive(), command_factory=RecordingControl, reconnect_interval_s=0.2)
+    try:
+        old = client.commands.pid
+        os.kill(old, signal.SIGKILL)
+        end = time.monotonic() + 5.0
+        while time.monotonic() < end and client.command_error is None:
+            client.read()
+            time.sleep(0.01)
+        assert "ended" in (client.command_error or "")
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and (not client.commands.restarts or client.command_error is not None):
+            client.read()
+            time.sleep(0.01)
+        assert client.commands.restarts == [True] and client.commands.pid != old
+        assert client.command_error is None
+        assert [e["event"] for e in client.events] == ["robot_commands_restart"]
+        assert "the command client failed" in client.events[0]["text"]
+    finally:
+        client.close()
