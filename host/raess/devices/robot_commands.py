@@ -190,6 +190,9 @@ class CommandProcess:
         except (EOFError, OSError):
             self.error = self.error or f"the robot command process ended (exit code {self._proc.exitcode})"
             self._pending = None
+            if self._starting:  # it died before it was ready
+                self._starting = False
+                self.restarts.append(False)
 
     def _reply(self, msg: tuple) -> None:
         kind, seq, t_post, t_start, t_end, result = msg
