@@ -94,6 +94,8 @@ class RTDEServer:
     def drop_clients(self, seconds: float = 0.0) -> int:
         """Fault hook: every RTDE connection is cut (a pulled network cable) and, for ``seconds``, every new one
         closed at once (the cable still out); returns how many were cut."""
+        if not (0.0 <= seconds <= 3600.0):  # as the tracker's cable (raess_sim.ndi.transport)
+            raise ValueError(f"rtde_drop seconds must be in [0, 3600], got {seconds}")
         with self._lock:
             clients = [s.client for s in self._sessions]
             self._unplugged_until = time.monotonic() + seconds

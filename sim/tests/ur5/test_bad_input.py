@@ -159,3 +159,13 @@ def test_dashboard_replies(sim: UR5SimProcess) -> None:
         "Protective stop releasing",
         "could not understand: 'hello'",
     ]
+
+
+def test_an_rtde_cable_out_for_a_negative_or_endless_time_is_refused() -> None:
+    from raess_sim.ur5.sim import UR5Sim
+
+    sim = UR5Sim("127.0.0.45", "3.15")  # not started: the fault hook checks before it cuts anything
+    for bad in (-1.0, float("nan"), 1e6):
+        with pytest.raises(ValueError, match="rtde_drop seconds must be in"):
+            sim.drop_rtde_clients(bad)
+    assert sim.drop_rtde_clients(0.0) == 0
