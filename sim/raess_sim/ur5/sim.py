@@ -2,8 +2,9 @@
 
 ``UR5Sim(host, version)`` with ``start()`` runs its own controller thread at the cycle rate (125 Hz for
 CB3 3.15, 500 Hz for e-Series 5.11); ``start(threaded=False)`` leaves the clock to the caller, who then
-calls :meth:`UR5Sim.step`. The world feeds the firmware's run permit with
-:meth:`UR5Sim.set_safeguard_permit` (low or older than ``permit_timeout_s`` -> safeguard stop).
+calls :meth:`UR5Sim.step` (the world does, from its real-time loop: raess_sim.world.runner). The world
+feeds the firmware's run permit with :meth:`UR5Sim.set_safeguard_permit` (low or older than
+``permit_timeout_s`` -> safeguard stop).
 """
 
 from __future__ import annotations
@@ -167,6 +168,8 @@ class UR5Sim:
                 else:
                     for _ in range(behind):
                         self.ctrl.tick()
+                        if self.recorder is not None:  # the ground truth has every cycle, published or not
+                            self.recorder.sample(self.ctrl.snapshot(), self.ctrl.motion.mode.value)
                     next_t += behind * period
             now = clock()
             if len(self._period_log) < 100000:

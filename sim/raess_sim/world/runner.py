@@ -104,7 +104,12 @@ class WorldProcess:
             permit_timeout_s=0.05,
             protective_unlock_delay_s=cfg["sim"]["ur5"]["protective_unlock_delay_s"],
         )
-        self.ur5.start(threaded=True)
+        # the controller's servo cycles are stepped by this process's real-time loop (run), not by a thread
+        # of their own: measured, a normal-priority controller thread beside the SCHED_FIFO world loop (one
+        # GIL) fell behind by more than 40 ms 10-54 times a run, and then ran its late cycles back to back,
+        # each on the newest servo target -- a lurch of the servo (5 % above V_S in a CI run) and holes
+        # in the robot's record
+        self.ur5.start(threaded=False)
         self._started.append(self.ur5)
         trk = cfg["tracker"]
         ndi = NDISim(
@@ -188,7 +193,8 @@ class WorldProcess:
     def run(self) -> int:
         from raess.realtime import try_realtime
 
-        # the world loop only (the permit path): all-FIFO threads of one Python process convoy on the GIL
+        # the world loop (the permit path, and the controller's cycles) only: all-FIFO threads of one Python
+        # process convoy on the GIL
         self.world.event("scheduling", text=try_realtime(25))
         t0 = time.monotonic()
         tick = 0
@@ -209,6 +215,10 @@ class WorldProcess:
                 permit = why == "ok"
                 self.world.set_permit(permit, why)
                 self.ur5.set_safeguard_permit(permit)
+                # then the controller's cycles due by t, with the permit just refreshed (a stall of this loop
+                # stalls them too: they must not find it stale)
+                while self.ur5.ctrl.t + self.ur5.ctrl.dt <= t + 1e-9:
+                    self.ur5.step()
                 if self.fw and not self.fw.alive and not getattr(self, "_fw_dead", False):
                     self._fw_dead = True
                     self.world.event("firmware_exited", code=self.fw.proc.returncode)

@@ -131,6 +131,34 @@ def test_ground_truth_is_recorded_as_it_happens(world) -> None:
     assert (run_dir / "robot").is_dir()
 
 
+def test_a_stalled_world_keeps_every_controller_cycle_in_the_record_and_one_clock(world) -> None:
+    """The controller's cycles ride on the world's loop: a stall of the world process (here SIGSTOP for
+    0.3 s) pauses both clocks together. Before, the controller's own thread caught the stall up without
+    recording it (a hole in ur5_truth.csv) while the world's clock slipped (the two clocks 0.3 s apart)."""
+    proc, ep, run_dir = world
+    truth = run_dir / "robot" / "ur5_truth.csv"
+    dt = 1.0 / 125  # CB3 (config robot.controller 3.x)
+    time.sleep(0.5)
+    os.kill(proc.pid, signal.SIGSTOP)
+    try:
+        time.sleep(0.3)
+    finally:
+        os.kill(proc.pid, signal.SIGCONT)
+    time.sleep(0.5)
+    t = np.array([float(line.split(",", 1)[0]) for line in truth.read_text().splitlines()[1:-1]])
+    assert len(t) > 100
+    steps = np.diff(t)
+    assert np.allclose(steps, dt, atol=1e-5), f"holes in the robot's record: steps up to {steps.max() * 1000:.0f} ms"
+    rows = Path(ep["ground_truth"]).read_text().splitlines()
+    head = rows[0].split(",")
+    it, ir = head.index("t"), head.index("robot_t")
+    pairs = np.array([[float(v) for v in (r.split(",")[it], r.split(",")[ir])] for r in rows[1:-1]])
+    lag = pairs[:, 0] - pairs[:, 1]
+    assert lag.min() >= -1e-6 and lag.max() < dt + 1e-6, (
+        f"the world's clock minus the robot's: {lag.min():.3f} to {lag.max():.3f} s"
+    )
+
+
 def test_stopping_the_world_stops_everything_it_started(world) -> None:
     proc, ep, _ = world
     proc.send_signal(signal.SIGTERM)
