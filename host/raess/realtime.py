@@ -160,13 +160,25 @@ def onto_loop_cpu() -> str:
 
 @contextlib.contextmanager
 def on_loop_cpu() -> Iterator[None]:
-    """Run the block on the loop's CPU, its affinity back on exit: for the procedures before the loop runs
-    (clearing the power-on stop, registration, the rim trace). They carry the heartbeat and command the
-    robot as the loop does, and the loop's CPU is idle until it runs. Measured in the fixture-position
-    scenario, 3 runs each: on the other CPU, under the world (SCHED_FIFO 25) and the firmware (30), the
-    longest heartbeat gap was 41-94 ms (and once, in CI, 101 ms: HOST_LOST in the registration); here
-    32-40 ms. Threads started inside inherit the CPU: start none that outlive the block."""
+    """Run the block on the loop's CPU, its affinity back on exit, for procedures outside a host (the
+    registration scenario). A host's own thread moves there for good when it prepares (prepare_host: its
+    procedures carry the heartbeat and command the robot as the loop does, and the loop's CPU is idle until
+    it runs) and starts its long-lived threads off it (:func:`starting_off_loop_cpu`). Measured in the
+    fixture-position scenario, 3 runs each: procedures on the other CPU, under the world (SCHED_FIFO 25) and
+    the firmware (30), had their longest heartbeat gap at 41-94 ms (in CI once 101 ms: HOST_LOST in the
+    registration), on the loop's CPU 32-40 ms; and a CI run whose thread went back to the other CPU after
+    the CT registration went quiet there for 356 ms (HOST_LOST). Threads started inside inherit the CPU:
+    start none that outlive the block."""
     with _affinity(None if (plan := cpu_plan()) is None else plan.loop):
+        yield
+
+
+@contextlib.contextmanager
+def starting_off_loop_cpu() -> Iterator[None]:
+    """Start long-lived threads and processes inside the block: they begin off the loop's CPU (they inherit
+    the starting thread's affinity); the calling thread -- the host's, on the loop's CPU from its
+    preparation on -- has its own back on exit."""
+    with _affinity(None if (plan := cpu_plan()) is None else plan.rest):
         yield
 
 

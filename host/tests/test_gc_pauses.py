@@ -4,6 +4,7 @@ inside it walks only the loop's own objects; the collections that do take long a
 from __future__ import annotations
 
 import gc
+from pathlib import Path
 
 import pytest
 from raess.gc_pauses import PauseMeter, freeze_for_realtime
@@ -37,3 +38,33 @@ def test_the_meter_reports_each_collection_over_its_threshold() -> None:
         meter.close()
     gc.collect()
     assert meter.take() == []  # closed: no longer called
+
+
+def test_a_host_freezes_the_heap_before_its_procedures(monkeypatch: pytest.MonkeyPatch) -> None:
+    """prepare_host: the set-up so far (in a test process, hundreds of tests' objects) is frozen before the
+    procedures carry the heartbeat -- a full collection over it stopped the host for 185-356 ms in CI."""
+    from raess.realtime import scheduling_restored
+    from raess.scenarios import runner
+
+    class Opened(Exception):
+        pass
+
+    def devices_open(*_: object) -> None:
+        raise Opened  # the procedures would start here
+
+    class Events:
+        dir = Path("unused")
+
+        def event(self, *_: object, **__: object) -> None:
+            pass
+
+    monkeypatch.setattr(runner.Devices, "open", devices_open)
+    monkeypatch.setattr(runner, "make_roms", lambda *_: [])
+    heap = [[i] for i in range(50_000)]
+    try:
+        with scheduling_restored(), pytest.raises(Opened):
+            runner.prepare_host({"tracker": {"tools": []}}, {}, Events(), None, True)  # type: ignore[arg-type]
+        walked = {id(o) for o in gc.get_objects()}
+        assert id(heap) not in walked and id(heap[-1]) not in walked
+    finally:
+        gc.unfreeze()

@@ -117,6 +117,26 @@ def test_procedures_run_on_the_loop_cpu_and_give_it_back() -> None:
     assert inside == set(plan.loop) and after == set(plan.rest)
 
 
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a CPU of its own for the loop needs two CPUs")
+def test_a_host_on_the_loop_cpu_starts_its_long_lived_threads_off_it() -> None:
+    from raess.realtime import cpu_plan, onto_loop_cpu, starting_off_loop_cpu
+
+    plan = cpu_plan()
+    assert plan is not None
+
+    def body() -> tuple[set[int], set[int], set[int]]:
+        onto_loop_cpu()
+        seen: list[set[int]] = []
+        with starting_off_loop_cpu():
+            t = threading.Thread(target=lambda: seen.append(os.sched_getaffinity(0)))
+            t.start()
+        t.join(10)
+        return seen[0], os.sched_getaffinity(0), set(plan.loop)
+
+    started, caller, loop = _in_thread(body)  # type: ignore[misc]
+    assert started == set(plan.rest) and caller == loop
+
+
 def test_a_plan_is_passed_on_and_garbage_is_a_clear_error() -> None:
     from raess.realtime import CpuPlan, _parse_plan
 

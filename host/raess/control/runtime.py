@@ -25,6 +25,7 @@ from raess.fixtures import FixtureSet
 from raess.fixtures.force import ForceFixture
 from raess.host_clock import host_uptime_ms
 from raess.protocol import ProtocolError
+from raess.realtime import starting_off_loop_cpu
 from raess.session import Session
 from raess.sockpath import socket_path
 
@@ -50,10 +51,12 @@ class Devices:
 
     @classmethod
     def open(cls, cfg: Config, endpoints: dict[str, Any], session: Session, romfiles: list[str]) -> Devices:
-        from raess.realtime import keep_off_loop_cpu
+        # the clients' threads (ur-rtde's receiver) and processes start off the loop's CPU
+        with starting_off_loop_cpu():
+            return cls._open(cfg, endpoints, session, romfiles)
 
-        # the clients' threads (ur-rtde's receiver, the operator socket) inherit this thread's CPUs
-        session.event("cpu", text=keep_off_loop_cpu())
+    @classmethod
+    def _open(cls, cfg: Config, endpoints: dict[str, Any], session: Session, romfiles: list[str]) -> Devices:
         link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
         robot = RobotClient(endpoints["robot"]["host"], reconnect_interval_s=cfg["robot"]["reconnect_interval_s"])
         session.event("robot_commands", text="ur-rtde's control interface in its own process", pid=robot.commands.pid)
@@ -91,7 +94,8 @@ class HostRuntime:
             **({"nasal_axis": nasal_axis} if nasal_axis is not None else {}),
         )  # fmt: skip
         self.loop.frame_hooks.append(self._on_frame)
-        self.operator = OperatorSocket(socket_path(session.dir / "host.sock"))
+        with starting_off_loop_cpu():  # its threads serve the console, off the loop's CPU
+            self.operator = OperatorSocket(socket_path(session.dir / "host.sock"))
         (session.dir / "host_endpoints.json").write_text(json.dumps({"operator_socket": self.operator.path}))
         self._acks: list[PendingAck] = []
         self._events: list[dict[str, Any]] = []
@@ -283,7 +287,7 @@ class HostRuntime:
 
     def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
         from raess.gc_pauses import PauseMeter, freeze_for_realtime
-        from raess.realtime import keep_off_loop_cpu, onto_loop_cpu, try_realtime
+        from raess.realtime import onto_loop_cpu, try_realtime
 
         self.take_over()
         self.event("scheduling", try_realtime())
@@ -306,8 +310,7 @@ class HostRuntime:
                 k += 1
                 t0 = self._pace(loop.period, t0, k)
         finally:
-            meter.close()
-            keep_off_loop_cpu()  # what this thread does between runs (procedures) stays off the loop's CPU
+            meter.close()  # the thread keeps the loop's CPU: between runs it runs procedures (realtime.on_loop_cpu)
 
     @staticmethod
     def _pace(period: float, t0: float, k: int) -> float:

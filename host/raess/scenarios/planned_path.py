@@ -111,7 +111,7 @@ def run_planned_path(
     from raess.planning.synthetic_ct import FIDUCIALS_CT_MM, START_VOXEL, write_nasal_ct
     from raess.procedures.ct_registration import register_ct, registration_error
     from raess.procedures.service import Service
-    from raess.realtime import normal_scheduling, on_loop_cpu
+    from raess.realtime import normal_scheduling
     from raess.runner import WorldHandle
     from raess.scenarios.runner import close_runtime, prepare_host
     from raess.session import Session
@@ -138,9 +138,8 @@ def run_planned_path(
         log("registering the CT: the surgeon touches the fiducials with the tracked pointer")
         svc = Service(runtime.link, runtime.robot, runtime.tracker)
         robot_from_tracker = runtime.loop.registration
-        with on_loop_cpu():  # a procedure, as in prepare_host
-            reg = register_ct(svc, robot_from_tracker, FIDUCIALS_CT_MM,
-                              lambda i, p: ctl.call("point", mm=apply(T_true, p)[0].tolist()))  # fmt: skip
+        reg = register_ct(svc, robot_from_tracker, FIDUCIALS_CT_MM,
+                          lambda i, p: ctl.call("point", mm=apply(T_true, p)[0].tolist()))  # fmt: skip
         # serviced from here until the runtime's loop takes over (its first run): a gap between the end of a
         # keepalive and the loop's first cycle went quiet for 119 ms once (a HOST_LOST before execution)
         keep = contextlib.ExitStack()

@@ -17,6 +17,7 @@ import numpy as np
 
 from raess.config import load_config
 from raess.control.runtime import Devices
+from raess.gc_pauses import freeze_for_realtime
 from raess.procedures.registration import register_tracker
 from raess.procedures.service import Service
 from raess.realtime import on_loop_cpu
@@ -47,7 +48,8 @@ def run_registration(report_dir: Path | None, quick: bool, session_root: str) ->
                 cfg, world.endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"])
             )
             svc = Service(devices.link, devices.robot, devices.tracker)
-            with on_loop_cpu():  # as a host's procedures run (raess.scenarios.runner.prepare_host)
+            freeze_for_realtime()  # as a host's procedures run (raess.scenarios.runner.prepare_host)
+            with on_loop_cpu():
                 svc.clear_power_on_stop()
                 reg = register_tracker(svc, n_poses=8 if quick else 12)
             truth = json.loads((session.dir / f"world-{k}" / "scene_truth.json").read_text())

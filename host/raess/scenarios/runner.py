@@ -23,7 +23,6 @@ from raess.fixtures.factory import build_fixtures
 from raess.procedures.nostril import collect_rim, fit_nostril
 from raess.procedures.registration import register_tracker
 from raess.procedures.service import Service
-from raess.realtime import on_loop_cpu
 from raess.runner import WorldHandle
 from raess.session import Session
 from raess.tracking.policy import FollowPolicy
@@ -77,10 +76,17 @@ def prepare_host(
     ``ctl`` is the world's control socket (the simulated surgeon traces the rim); with real devices the
     surgeon does it by hand while the same code records.
     """
-    from raess.realtime import try_realtime
+    from raess.gc_pauses import freeze_for_realtime
+    from raess.realtime import onto_loop_cpu, try_realtime
 
-    # the procedures carry the heartbeat as much as the loop does: real-time scheduling from here on
+    # the procedures carry the heartbeat as much as the loop does: real-time, and on the loop's CPU (idle
+    # until the loop runs; realtime.on_loop_cpu) from here on; the devices' threads start off it
     session.event("scheduling", text=try_realtime())
+    session.event("cpu", text=onto_loop_cpu())
+    # and no full collection over the caller's heap while they do (raess.gc_pauses): one stops every thread,
+    # the keepalive's too, for as long as it walks -- in a CI test process, after hundreds of tests, the host
+    # went quiet for 185 and 356 ms between two procedures (HOST_LOST before execution)
+    freeze_for_realtime()
     devices = Devices.open(cfg, endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
     try:
         return _prepare(cfg, devices, session, ctl, quick, log, hyperboloid)
@@ -101,17 +107,16 @@ def _prepare(
     hyperboloid: bool = True,
 ) -> HostRuntime:
     svc = Service(devices.link, devices.robot, devices.tracker)
-    with on_loop_cpu():  # the procedures are the host's real-time work until the loop runs
-        log("clearing the firmware's power-on stop")
-        svc.clear_power_on_stop()
-        log("registering tracker to robot (hand-eye)")
-        reg = register_tracker(svc, n_poses=8 if quick else 12)
-        with svc.keepalive():
-            reg.save(session.dir / "registration.json")
-            session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
-        log(f"registration FRE {reg.fre_mm:.3f} mm; tracing the nostril rim")
-        ctl.call("scenario", name="trace-rim")
-        pts = collect_rim(svc, reg.robot_from_tracker, 6.5)
+    log("clearing the firmware's power-on stop")
+    svc.clear_power_on_stop()
+    log("registering tracker to robot (hand-eye)")
+    reg = register_tracker(svc, n_poses=8 if quick else 12)
+    with svc.keepalive():
+        reg.save(session.dir / "registration.json")
+        session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
+    log(f"registration FRE {reg.fre_mm:.3f} mm; tracing the nostril rim")
+    ctl.call("scenario", name="trace-rim")
+    pts = collect_rim(svc, reg.robot_from_tracker, 6.5)
     from raess.geometry import rotvec_to_matrix
 
     tcp = devices.robot.read().tcp_pose  # the scope points into the nose during the procedure
