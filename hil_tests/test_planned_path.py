@@ -11,17 +11,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hilkit import run_scenario_prepared
 from raess.planning.collision import TissueMap, sample_polyline
 from raess.planning.grid import build_grid
 from raess.planning.loaders import load_ct
-from raess.scenarios.runner import run_scenario
 
-pytestmark = pytest.mark.timeout(300)
+pytestmark = pytest.mark.timeout(600)  # a stopped preparation is run once more (hilkit)
 TOLERANCE_MM = 1.0  # executed tip vs the plan where the world put the CT (registration + servo lag)
 
 
 def test_the_robot_follows_the_plan_within_tolerance_and_never_below_the_scope_radius(tmp_path: Path) -> None:
-    out = run_scenario(
+    out = run_scenario_prepared(
         "planned-path", tmp_path / "report", quick=True, session_root=str(tmp_path / "s"), robot_host="127.0.0.90"
     )
     summary = json.loads((out / "summary.json").read_text())

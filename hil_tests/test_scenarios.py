@@ -8,13 +8,13 @@ from pathlib import Path
 
 import pytest
 from fault_report import Catalogue
-from raess.scenarios.runner import run_scenario
+from hilkit import run_scenario_prepared
 
-pytestmark = pytest.mark.timeout(240)
+pytestmark = pytest.mark.timeout(480)  # a stopped preparation is run once more (hilkit)
 
 
 def test_tracking_quick_reports_table4_and_the_robot_really_followed(tmp_path: Path) -> None:
-    out = run_scenario(
+    out = run_scenario_prepared(
         "tracking", tmp_path / "report", quick=True, session_root=str(tmp_path / "sessions"), robot_host="127.0.0.60"
     )
     summary = json.loads((out / "summary.json").read_text())
@@ -33,7 +33,7 @@ def test_fixture_orientation_quick_holds_phi_within_theta_and_the_angular_speed_
     """Paper 1 Fig. 8 on the world's ground truth (the robot's own record against the true nasal axis)."""
     from raess.scenarios.fixture_orientation import PHI_TOLERANCE_DEG, SPEED_TOLERANCE_RAD_S
 
-    out = run_scenario("fixture-orientation", tmp_path / "report", quick=True,
+    out = run_scenario_prepared("fixture-orientation", tmp_path / "report", quick=True,
                        session_root=str(tmp_path / "sessions"), robot_host="127.0.0.82")  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
     theta_k2 = s["theta_deg"] * s["k2"]
@@ -57,7 +57,7 @@ def test_a_target_far_outside_the_fixture_is_followed_only_to_its_outer_layer(
     """The fault "the instrument leaving the fixture" as paper 1 Fig. 9 drives it: the target is set 30 mm
     outward, far beyond R(z); on the robot's own record the scope slows across the buffer layer and stops at
     the outer layer (k <= k_2), never beyond."""
-    out = run_scenario("fixture-position", tmp_path / "report", quick=True,
+    out = run_scenario_prepared("fixture-position", tmp_path / "report", quick=True,
                        session_root=str(tmp_path / "sessions"), robot_host="127.0.0.63")  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
     ok = s["samples"] > 0 and s["max_k"] is not None and s["max_k"] <= s["k2"] + K2_OVERSHOOT

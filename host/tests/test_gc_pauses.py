@@ -68,3 +68,25 @@ def test_a_host_freezes_the_heap_before_its_procedures(monkeypatch: pytest.Monke
         assert id(heap) not in walked and id(heap[-1]) not in walked
     finally:
         gc.unfreeze()
+
+
+def test_the_collections_while_a_host_prepared_are_recorded_when_its_loop_first_runs() -> None:
+    from raess.control.runtime import HostRuntime
+
+    class Runtime:
+        def __init__(self) -> None:
+            self.preparation_pauses: PauseMeter | None = PauseMeter(threshold_s=0.0)
+            self.events: list[tuple[str, str]] = []
+
+        def event(self, kind: str, text: str) -> None:
+            self.events.append((kind, text))
+
+    rt = Runtime()
+    meter = rt.preparation_pauses
+    assert meter is not None
+    gc.collect(2)  # a collection while the host prepares
+    HostRuntime._record_preparation_pauses(rt)  # type: ignore[arg-type]
+    assert rt.events and all(k == "gc_pause" and text.endswith("before the loop") for k, text in rt.events)
+    assert rt.preparation_pauses is None
+    gc.collect()
+    assert meter.take() == []  # closed with the record: the loop's own meter takes over

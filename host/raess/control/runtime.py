@@ -23,6 +23,7 @@ from raess.devices.robot import RobotClient, describe_safety
 from raess.devices.tracker import TrackerClient
 from raess.fixtures import FixtureSet
 from raess.fixtures.force import ForceFixture
+from raess.gc_pauses import PauseMeter
 from raess.host_clock import host_uptime_ms
 from raess.protocol import ProtocolError
 from raess.realtime import starting_off_loop_cpu
@@ -98,6 +99,8 @@ class HostRuntime:
             self.operator = OperatorSocket(socket_path(session.dir / "host.sock"))
         (session.dir / "host_endpoints.json").write_text(json.dumps({"operator_socket": self.operator.path}))
         self._acks: list[PendingAck] = []
+        # the collector's pauses while the host prepared (raess.scenarios.runner.prepare_host), for the record
+        self.preparation_pauses: PauseMeter | None = None
         self._events: list[dict[str, Any]] = []
         self._next_status = 0.0
         self.paths = PathExecution(self)  # planned-path execution (load_path / unload_path)
@@ -286,10 +289,11 @@ class HostRuntime:
             end()
 
     def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
-        from raess.gc_pauses import PauseMeter, freeze_for_realtime
+        from raess.gc_pauses import freeze_for_realtime
         from raess.realtime import onto_loop_cpu, try_realtime
 
         self.take_over()
+        self._record_preparation_pauses()
         self.event("scheduling", try_realtime())
         self.event("cpu", onto_loop_cpu())
         freeze_for_realtime()  # no walk over the set-up's objects inside the loop (raess.gc_pauses)
@@ -312,6 +316,13 @@ class HostRuntime:
         finally:
             meter.close()  # the thread keeps the loop's CPU: between runs it runs procedures (realtime.on_loop_cpu)
 
+    def _record_preparation_pauses(self) -> None:
+        meter, self.preparation_pauses = self.preparation_pauses, None
+        if meter is not None:
+            for gen, d in meter.take():
+                self.event("gc_pause", f"generation {gen}: {d * 1000:.1f} ms, before the loop")
+            meter.close()
+
     @staticmethod
     def _pace(period: float, t0: float, k: int) -> float:
         """Sleep to the next cycle's start; far behind, resynchronise rather than burst."""
@@ -323,7 +334,9 @@ class HostRuntime:
         return t0
 
     def close(self) -> None:
-        for f in (self.operator.close, self.loop.close, self.tracker.stop, self.robot.close, self.link.close):
+        closers = (self._record_preparation_pauses, self.operator.close, self.loop.close, self.tracker.stop,
+                   self.robot.close, self.link.close)  # fmt: skip
+        for f in closers:
             try:
                 f()
             except Exception as exc:

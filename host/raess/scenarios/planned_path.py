@@ -90,19 +90,6 @@ def _call_while_running(runtime: Any, cmd: str, timeout: float, **kw: Any) -> di
     return call.reply
 
 
-def _refuse_if_stopped(runtime: Any, session: Any, log: Any) -> None:
-    """A stop latched while preparing is never cleared on the operator's behalf (no stop clears
-    automatically): the run ends with the reason, and the session keeps it."""
-    runtime.run(0.3)
-    if runtime.loop.mode.value != "STOPPED":
-        return
-    st = runtime.link.latest("SafetyState")
-    reason = str(st.signals["Reason"]) if st else "NONE"
-    session.event("refused", before="execution", reason=reason, text=runtime.loop.reason)
-    log(f"the system stopped while preparing ({runtime.loop.reason}, {reason}): not executing")
-    raise RuntimeError(f"the system is stopped before execution ({runtime.loop.reason}, {reason}); not executing")
-
-
 def run_planned_path(
     report_dir: Path | None, quick: bool, session_root: str = "sessions", robot_host: str | None = None
 ) -> Path:
@@ -113,7 +100,7 @@ def run_planned_path(
     from raess.procedures.service import Service
     from raess.realtime import normal_scheduling
     from raess.runner import WorldHandle
-    from raess.scenarios.runner import close_runtime, prepare_host
+    from raess.scenarios.runner import close_runtime, prepare_host, refuse_if_stopped
     from raess.session import Session
 
     def log(m: str) -> None:
@@ -163,7 +150,7 @@ def run_planned_path(
         log(f"load_path: {good['reply']}")
         if not good.get("ok"):
             raise RuntimeError(f"the plan was refused: {good['reply']}")
-        _refuse_if_stopped(runtime, session, log)
+        refuse_if_stopped(runtime, session, log)
         f = runtime.paths.follower
         budget = 2.0 * f.length_mm / f.speed_mm_s + 15.0
         release_s = f.approach_mm + RELEASE_AT * (f.length_mm - f.approach_mm)

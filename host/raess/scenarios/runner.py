@@ -76,7 +76,7 @@ def prepare_host(
     ``ctl`` is the world's control socket (the simulated surgeon traces the rim); with real devices the
     surgeon does it by hand while the same code records.
     """
-    from raess.gc_pauses import freeze_for_realtime
+    from raess.gc_pauses import PauseMeter, freeze_for_realtime
     from raess.realtime import onto_loop_cpu, try_realtime
 
     # the procedures carry the heartbeat as much as the loop does: real-time, and on the loop's CPU (idle
@@ -87,14 +87,21 @@ def prepare_host(
     # the keepalive's too, for as long as it walks -- in a CI test process, after hundreds of tests, the host
     # went quiet for 185 and 356 ms between two procedures (HOST_LOST before execution)
     freeze_for_realtime()
-    devices = Devices.open(cfg, endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
+    pauses = PauseMeter()  # the collections that remain, recorded when the loop first runs (HostRuntime.run)
     try:
-        return _prepare(cfg, devices, session, ctl, quick, log, hyperboloid)
+        devices = Devices.open(cfg, endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
     except BaseException:
-        for f in (devices.tracker.stop, devices.robot.close, devices.link.close):
+        pauses.close()
+        raise
+    try:
+        runtime = _prepare(cfg, devices, session, ctl, quick, log, hyperboloid)
+    except BaseException:
+        for f in (pauses.close, devices.tracker.stop, devices.robot.close, devices.link.close):
             with contextlib.suppress(Exception):
                 f()
         raise
+    runtime.preparation_pauses = pauses
+    return runtime
 
 
 def _prepare(
@@ -158,6 +165,26 @@ def _session_events(session: Session) -> list[dict[str, Any]]:
     return [json.loads(x) for x in (session.dir / "events.jsonl").read_text().splitlines() if x.strip()]
 
 
+class StoppedBeforeExecution(RuntimeError):
+    """The system stopped while the host prepared (on a shared, loaded machine a stalled process is a correct
+    HOST_LOST or safeguard stop). No stop is cleared on the operator's behalf, so the run ends, recorded."""
+
+
+def refuse_if_stopped(runtime: HostRuntime, session: Session, log: Callable[[str], None]) -> None:
+    """A stop latched while preparing ends the run with its reason (a report of a run that never moved would
+    read as a result); the session keeps it as a ``refused`` event."""
+    runtime.run(0.3)
+    if runtime.loop.mode.value != "STOPPED":
+        return
+    st = runtime.link.latest("SafetyState")
+    reason = str(st.signals["Reason"]) if st else "NONE"
+    session.event("refused", before="execution", reason=reason, text=runtime.loop.reason)
+    log(f"the system stopped while preparing ({runtime.loop.reason}, {reason}): not executing")
+    raise StoppedBeforeExecution(
+        f"the system is stopped before execution ({runtime.loop.reason}, {reason}); not executing"
+    )
+
+
 def run_scenario(
     name: str, report_dir: Path | None, quick: bool, session_root: str = "sessions", robot_host: str | None = None
 ) -> Path:
@@ -215,7 +242,7 @@ def _run_scenario(name: str, report_dir: Path | None, quick: bool, session_root:
         # the hand moves to where its trajectory starts before the surgeon steps on the pedal: engaging
         # while the instrument jumps puts the hover point behind a jump above eps_DH, and the robot rightly
         # holds there (seen as a flaky 40 mm error in the quick tracking run)
-        runtime.run(0.5)
+        refuse_if_stopped(runtime, session, lambda m: print(f"[{name}] {m}", flush=True))
         ctl.call("pedal", which="left", pressed=True)
         runtime.run(duration)
         ctl.call("pedal", which="left", pressed=False)
