@@ -180,8 +180,6 @@ def _firmware(r: Rig, k: int) -> None:
 def cycle_times(cycles: int, bare: bool = False, layers: Counter | None = None) -> np.ndarray:
     """Wall time of each of ``cycles`` cycles at 500 Hz simulated time (``bare``: the baseline cycle);
     ``layers`` counts the binding limit's source and layer per cycle."""
-    from raess.host_clock import host_uptime_ms
-
     tmp = tempfile.TemporaryDirectory(prefix="raess-bench-cycle-")
     r = rig(Path(tmp.name))
     out = np.empty(cycles)
@@ -192,12 +190,7 @@ def cycle_times(cycles: int, bare: bool = False, layers: Counter | None = None) 
             _firmware(r, k)
             t0 = time.perf_counter()
             if bare:
-                r.robot.read()
-                while r.host.poll(0.0) is not None:
-                    pass
-                if k % 10 == 0:
-                    r.host.send("HostHeartbeat", HostState="HOLD", HostUptimeMs=host_uptime_ms(r.clock.t))
-                r.robot.servo_l(pose, 1.0 / RATE_HZ)
+                r.loop.bare_cycle(pose)
             else:
                 r.loop.cycle()
             out[k] = time.perf_counter() - t0

@@ -68,29 +68,21 @@ class LoopRun:
 
 
 def _bare_cycles(runtime, seconds: float) -> np.ndarray:
-    """The baseline: per cycle, read the robot state, drain the bus, heartbeat at 50 Hz, servoL a fixed pose."""
-    from raess.heartbeat import Heartbeat
-    from raess.realtime import keep_off_loop_cpu, onto_loop_cpu
+    """The baseline: per cycle, read the robot state, drain the bus, heartbeat at 50 Hz, servoL a fixed pose --
+    run by the loop's own thread in place of its cycles (ControlLoop.bare_cycle), as a user's loop would."""
+    loop = runtime.loop
 
-    onto_loop_cpu()  # where the loop will run (raess.realtime.cpu_plan)
-    robot, link, period = runtime.robot, runtime.link, runtime.loop.period
-    lookahead, gain = runtime.cfg["robot"]["servo_lookahead_s"], runtime.cfg["robot"]["servo_gain"]
-    pose = robot.read().tcp_pose.copy()
-    out: list[float] = []
-    beats, t0, k = Heartbeat(link), time.monotonic(), 0
-    while time.monotonic() - t0 < seconds:
-        ts = time.monotonic()
-        robot.read()
-        for _ in link.drain(period / 2):  # as the loop reads (raess.bus.Link.drain)
-            pass
-        beats.beat(ts, "HOLD")
-        robot.servo_l(pose, period, lookahead, gain)
-        out.append(time.monotonic() - ts)
-        k += 1
-        time.sleep(max(t0 + k * period - time.monotonic(), 0.0002))
-    robot.hold()
-    keep_off_loop_cpu()
-    return np.array(out)
+    def bare() -> np.ndarray:
+        pose = loop.robot.read().tcp_pose.copy()
+        out: list[float] = []
+        t0, k = time.monotonic(), 0
+        while time.monotonic() - t0 < seconds:
+            out.append(loop.bare_cycle(pose))
+            k += 1
+            time.sleep(max(t0 + k * loop.period - time.monotonic(), 0.0002))
+        return np.array(out)  # the loop's next cycle holds or follows, as it decides
+
+    return runtime.call(bare, timeout=seconds + 10.0)
 
 
 def frame_latencies(commands: Path, frame0_monotonic: float, frame_rate_hz: float) -> np.ndarray:
@@ -179,7 +171,6 @@ def _run_following(controller: str, seconds: float, root: Path, bare_seconds: fl
         # host heartbeat (a world-control call can take > 100 ms on a loaded machine: a correct HOST_LOST)
         ctl.call("scenario", name=SCENARIOS["tracking"].hand)
         ctl.call("pedal", which="left", pressed=True)
-        runtime.take_over()  # the bare cycles service the link themselves
         bare = _bare_cycles(runtime, bare_seconds)
         n0 = len(runtime.loop.stats.compute_s)
         cmds = runtime.robot.commands

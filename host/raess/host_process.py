@@ -17,10 +17,17 @@ from raess.session import Session
 
 
 def main(
-    endpoints_path: Path, session_dir: Path, quick: bool = True, hyperboloid: bool = True, hand: str | None = "wander"
+    endpoints_path: Path,
+    session_dir: Path,
+    quick: bool = True,
+    hyperboloid: bool = True,
+    hand: str | None = "wander",
+    halt_on_stop: bool = False,
 ) -> int:
     """``hyperboloid=False``: paper 1's Fig. 10 set-up ("without the virtual fixtures constraints"; the force
-    layer stays). ``hand``: the world's hand trajectory once ready (None: leave it to the caller)."""
+    layer stays). ``hand``: the world's hand trajectory once ready (None: leave it to the caller).
+    ``halt_on_stop``: a stop during bring-up ends the host with its reason (tests) instead of waiting for the
+    operator's clear at the console."""
     from raess_sim.world.control import ControlClient
 
     from raess.scenarios.runner import close_runtime, prepare_host
@@ -33,8 +40,9 @@ def main(
     signal.signal(signal.SIGTERM, lambda *_: stop.update(now=True))
     signal.signal(signal.SIGINT, lambda *_: stop.update(now=True))
     runtime = prepare_host(
-        cfg, endpoints, session, ctl, quick, log=lambda m: print(f"[host] {m}", flush=True), hyperboloid=hyperboloid
-    )
+        cfg, endpoints, session, ctl, quick, log=lambda m: print(f"[host] {m}", flush=True), hyperboloid=hyperboloid,
+        halt_on_stop=halt_on_stop,
+    )  # fmt: skip
     if hand:
         ctl.call("scenario", name=hand)
     print(f"[host] ready: {runtime.operator.path}", flush=True)
@@ -55,8 +63,10 @@ def cli(argv: list[str] | None = None) -> int:
     ap.add_argument("session_dir", type=Path)
     ap.add_argument("--no-hyperboloid", action="store_true", help="without the virtual fixtures (paper 1 Fig. 10)")
     ap.add_argument("--hand", default="wander", help="the world's hand trajectory once ready; 'none' leaves it")
+    ap.add_argument("--halt-on-stop", action="store_true", help="a stop during bring-up ends the host (tests)")
     a = ap.parse_args(argv)
-    return main(a.endpoints, a.session_dir, hyperboloid=not a.no_hyperboloid, hand=None if a.hand == "none" else a.hand)
+    return main(a.endpoints, a.session_dir, hyperboloid=not a.no_hyperboloid,
+                hand=None if a.hand == "none" else a.hand, halt_on_stop=a.halt_on_stop)  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -12,8 +12,8 @@ from raess.console.bars import ForceBar, speed_bar
 
 Status = Mapping[str, Any]
 
-MODE_STYLE = {"FOLLOW": "-follow", "HOLD": "-hold", "STOPPED": "-stopped", "CLEANING": "-cleaning"}
-MODE_WORD = {"FOLLOW": "FOLLOWING", "HOLD": "HOLD", "STOPPED": "STOPPED", "CLEANING": "CLEANING"}
+MODE_STYLE = {"FOLLOW": "-follow", "MOVE": "-follow", "HOLD": "-hold", "STOPPED": "-stopped", "CLEANING": "-cleaning"}
+MODE_WORD = {"FOLLOW": "FOLLOWING", "MOVE": "MOVING", "HOLD": "HOLD", "STOPPED": "STOPPED", "CLEANING": "CLEANING"}
 BANNER_CLASSES = (*MODE_STYLE.values(), "-lost", "-unknown")
 
 
@@ -62,7 +62,8 @@ def banner(status: Status | None, connected: bool, silent_s: float | None = None
     word = MODE_WORD.get(mode, f"UNKNOWN MODE {mode!r}")
     parts = [word]
     if reason:
-        parts.append(reason)
+        code = status.get("status")
+        parts.append(f"{reason} (status {code})" if isinstance(code, int) else reason)
     if mode == "STOPPED":
         fw_reason = fw.get("reason")
         if fw_reason and fw_reason != reason:
@@ -73,7 +74,7 @@ def banner(status: Status | None, connected: bool, silent_s: float | None = None
         if fw.get("latched"):
             parts.append("latched — clear with x")
     if status.get("inhibit"):
-        parts.append("following inhibited by the console (f)")
+        parts.append("motion inhibited by the console (f)")
     return Banner(" — ".join(parts), MODE_STYLE.get(mode, "-unknown"))
 
 

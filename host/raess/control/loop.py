@@ -3,10 +3,13 @@
 Each cycle reads the robot's state (ur-rtde; its commands go to a process of their own,
 :mod:`raess.devices.robot_commands`), drains the firmware bus (E2E-checked, fresh by the
 firmware's clock), takes new tracker frames (the tracker client runs in its own process), sends the host
-heartbeat at 50 Hz, decides the mode (:mod:`raess.control.modes`), and commands servoL — or holds. The
-commanded speed never exceeds what the fixtures allow (the minimum over hyperboloid, force and CT
-fixtures). Every decision and command is recorded to the session's ``commands.jsonl``; each cycle's
-compute time is measured against its deadline.
+heartbeat at 50 Hz, decides the mode (:mod:`raess.control.modes`: stop > hold > the active motion source),
+lets the active source propose a motion -- a procedure's :class:`raess.control.sources.MotionSource`, the
+lens cleaning, or the following policy -- and commands servoL, or holds. The commanded speed never exceeds
+what the fixtures allow (the minimum over hyperboloid, force and CT fixtures). This is the only place
+outside :mod:`raess.devices` that commands the robot. Every decision and command is recorded, with the
+cycle's number, to the session's ``commands.jsonl``; each cycle's compute time is measured against its
+deadline.
 """
 
 from __future__ import annotations
@@ -22,7 +25,9 @@ import numpy as np
 from raess.bus import Link, Received
 from raess.config import Config
 from raess.control.cleaning import LensCleaning
-from raess.control.modes import Mode, Situation, decide
+from raess.control.modes import Decision, Mode, Situation, Status, decide
+from raess.control.path_follow import PathFollower
+from raess.control.sources import MotionSource
 from raess.devices.robot import RobotState, describe_safety
 from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
 from raess.geometry import matrix_to_rotvec, norm3, rotvec_to_matrix
@@ -33,7 +38,9 @@ from raess.session import Session
 from raess.tracking.orientation import angular_allowed, angular_velocity, constrain_angular, rotation_between
 
 # what the heartbeat tells the firmware of each mode
-HOST_STATE = {Mode.FOLLOW: "FOLLOWING", Mode.CLEANING: "CLEANING", Mode.HOLD: "HOLD", Mode.STOPPED: "HOLD"}
+HOST_STATE = {Mode.FOLLOW: "FOLLOWING", Mode.CLEANING: "CLEANING", Mode.MOVE: "READY", Mode.HOLD: "HOLD",
+              Mode.STOPPED: "HOLD"}  # fmt: skip
+TRACKER_FRAMES_KEPT = 400  # the frames procedures read (mean poses, the rim trace): several seconds at 60 Hz
 
 
 class TargetPolicy(Protocol):
@@ -93,16 +100,19 @@ class ControlLoop:
     link: Link
     tracker: TrackerPort | None
     fixtures: FixtureSet
-    policy: TargetPolicy
-    registration: np.ndarray  # 4x4 tracker (camera, mm) -> robot base (mm)
+    policy: TargetPolicy | None  # following: None until bring-up has set it up
+    registration: np.ndarray | None  # 4x4 tracker (camera, mm) -> robot base (mm); None before registration
     session: Session | None = None
     nasal_axis: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))  # into the nose, robot frame
     clock: Callable[[], float] = time.monotonic
     operator: Operator = field(default_factory=Operator)
     estimate: InstrumentEstimate = field(default_factory=InstrumentEstimate)
     stats: CycleStats = field(default_factory=CycleStats)
-    mode: Mode = Mode.HOLD
-    reason: str = "starting"
+    decision: Decision = field(default_factory=lambda: Decision(Status.STARTING))
+    source: MotionSource | None = None  # a procedure's motion, installed by the runtime (raess.control.sources)
+    frames: list[Any] = field(default_factory=list)  # the newest tracker frames, for procedures
+    last_robot: RobotState | None = None
+    cycle_no: int = 0
     limit: SpeedLimit | None = None
     limits: list[SpeedLimit] = field(default_factory=list)
     endoscope: EndoscopeState | None = None
@@ -113,6 +123,7 @@ class ControlLoop:
     _hold_deferred: bool = False  # a hold not sent while the robot link is silent (see cycle)
     _commands_lost: bool = False  # the robot's commands failed; the firmware was asked to stop (see cycle)
     _next_stop_request: float = 0.0
+    _engaged: MotionSource | None = None  # the source the loop last (re)engaged
     _tracker_error: str | None = None
     _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
     _last_mode: Mode | None = None
@@ -123,6 +134,18 @@ class ControlLoop:
     max_ref_lead_rad: float = 0.1  # ... and the commanded axis the measured one by this angle
     _commands: Any = None
     frame_hooks: list[Callable[[Received], None]] = field(default_factory=list)
+
+    @property
+    def mode(self) -> Mode:
+        return self.decision.mode
+
+    @property
+    def reason(self) -> str:
+        return self.decision.reason
+
+    @property
+    def status(self) -> Status:
+        return self.decision.status
 
     def __post_init__(self) -> None:
         rate = 125.0 if self.cfg["robot"]["controller"].startswith("3") else 500.0
@@ -150,6 +173,11 @@ class ControlLoop:
         if error != self._tracker_error:  # the device vanished or failed, or is back: recorded once each
             self._tracker_error = error
             self._record({"event": "tracker_error", "error": error} if error else {"event": "tracker_reconnected"})
+        if frames:
+            self.frames += frames
+            del self.frames[:-TRACKER_FRAMES_KEPT]
+        if self.registration is None:
+            return
         for frame in frames:
             pose = frame.poses.get("instrument")
             if pose is None:
@@ -187,6 +215,7 @@ class ControlLoop:
             "instrument", 3.0 / self.cfg["tracker"]["pose_rate_hz"], now
         )
         command_error = getattr(self.robot, "command_error", None)
+        src = self.source
         return Situation(
             firmware_fresh=fw_fresh,
             firmware_stop=fw_stop,
@@ -202,12 +231,20 @@ class ControlLoop:
             instrument_fresh=instrument_fresh,
             robot_commands_lost=command_error is not None,
             robot_commands_reason=command_error or "",
+            force_fresh=link.is_fresh("Force", now),
+            source_active=src is not None and not src.done,
+            source_name=src.name if src is not None else "",
+            following_ready=self.policy is not None
+            and (self.registration is not None or isinstance(self.policy, PathFollower)),
+            following_path=isinstance(self.policy, PathFollower),
         )
 
     # ---- the cycle -------------------------------------------------------------------------------
     def cycle(self) -> None:
         t_start = self.clock()
+        self.cycle_no += 1
         robot = self.robot.read()
+        self.last_robot = robot
         t_read = self.clock()
         self._robot_events()
         self._drain_bus()
@@ -218,12 +255,16 @@ class ControlLoop:
         t_hb = self.clock()
         t_servo = 0.0
         sit = self.situation(robot, now)
-        mode, reason = decide(sit)
+        decision = decide(sit)
+        mode, reason = decision.mode, decision.reason
         if mode is not Mode.CLEANING and self.cleaning is not None and not sit.cleaning_active:
             self.cleaning = None
-        if (mode, reason) != (self.mode, self.reason):
-            self._record({"event": "mode", "mode": mode.value, "reason": reason})
-        self.mode, self.reason = mode, reason
+        if decision != self.decision:
+            self._record({"event": "mode", "mode": mode.value, "status": int(decision.status),
+                          "status_name": decision.status.name, "reason": reason})  # fmt: skip
+        self.decision = decision
+        if mode is not Mode.MOVE:
+            self._engaged = None
         if sit.robot_commands_lost:
             # the host can no longer move or hold the robot itself: the firmware drops the run permit, which
             # the controller's safeguard input turns into a stop; it stays latched until the operator clears
@@ -268,8 +309,10 @@ class ControlLoop:
             feed.set_instrument_velocity(self.estimate.velocity(now) if instrument is not None else None)
         self._last_mode = mode
         v = np.zeros(3)  # hover unless the policy or the cleaning gives a motion (dead zone, first cycle)
-        if mode is Mode.FOLLOW and instrument is not None:
-            target = self.policy.target(instrument, self._instrument_rot[:, 2], tip)
+        if mode is Mode.MOVE and self.source is not None:
+            t_servo = self._move(robot, ev.limit.speed_mm_s, reason)
+        elif mode is Mode.FOLLOW and self.policy is not None and (instrument is not None or sit.following_path):
+            target = self.policy.target(tip if instrument is None else instrument, self._instrument_rot[:, 2], tip)
             if target is not None:
                 v = self.policy.velocity(target - ref, ev.limit.speed_mm_s)
         elif mode is Mode.CLEANING:
@@ -306,6 +349,8 @@ class ControlLoop:
                           "target": None if target is None else np.round(target, 3).tolist(),
                           "instrument": None if instrument is None else np.round(instrument, 3).tolist(),
                           **orient})  # fmt: skip
+        elif mode is Mode.MOVE:
+            pass  # commanded above by the procedure's source (self._move)
         elif not self._holding and not sit.robot_fresh:
             # the robot link is silent: a servoStop would spin in ur-rtde until the controller answers, up
             # to its 3 s timeout, delaying every command after it, and then fail -- a "robot commands lost"
@@ -333,6 +378,50 @@ class ControlLoop:
             phases["decide_and_record"] = compute - sum(phases.values())
             self._record({"event": "deadline_miss", "compute_s": compute,
                           "phases_ms": {k: round(v * 1000, 2) for k, v in phases.items()}})  # fmt: skip
+
+    def _move(self, robot: RobotState, allowed_mm_s: float, reason: str) -> float:
+        """One cycle of a procedure's motion source (raess.control.sources): its next pose at no more than
+        the fixtures allow (at bring-up, the force layer), or a hold once it has arrived. Returns the time
+        the robot command took."""
+        src = self.source
+        assert src is not None
+        if self._engaged is not src:  # (re)engaged: from where the robot is (after a pause, a stop)
+            src.engage(robot.tcp_pose)
+            self._engaged = src
+        pose = src.step(robot.tcp_pose, allowed_mm_s, self.period)
+        t = self.clock()
+        if pose is not None:
+            self.robot.servo_l(
+                pose, self.period, self.cfg["robot"]["servo_lookahead_s"], self.cfg["robot"]["servo_gain"]
+            )
+            self._holding = self._hold_deferred = False
+            self._record({"cmd": "servoL", "pose": np.round(pose, 6).tolist(), "source": src.name,
+                          "allowed": allowed_mm_s, "by": self.limit.source if self.limit else "",
+                          "tip": robot.tcp_mm.round(3).tolist()})  # fmt: skip
+        elif not self._holding:
+            self.robot.hold()
+            self._holding = True
+            self._record({"cmd": "hold", "reason": f"{reason}: arrived"})
+        return self.clock() - t
+
+    def hold_for_shutdown(self) -> None:
+        """The host is closing: the robot holds where it is (a last command of the loop's own)."""
+        if not self._holding:
+            self.robot.hold()
+            self._holding = True
+            self._record({"cmd": "hold", "reason": "host closing"})
+
+    def bare_cycle(self, pose: np.ndarray) -> float:
+        """A benchmark's baseline, in place of a cycle: read the robot, drain the bus, beat, servoL a fixed
+        pose; returns its wall time (what any loop on these devices pays before it decides anything)."""
+        ts = self.clock()
+        self.robot.read()
+        for _ in self.link.drain(self.period / 2):
+            pass
+        self._beats.beat(ts, "HOLD")
+        self.robot.servo_l(pose, self.period, self.cfg["robot"]["servo_lookahead_s"], self.cfg["robot"]["servo_gain"])
+        self._holding = False
+        return self.clock() - ts
 
     def _desired_axis(self) -> np.ndarray | None:
         """The axis the policy wants (paper 1 Fig. 8), if it commands orientation at all."""
@@ -371,7 +460,7 @@ class ControlLoop:
 
     def _record(self, rec: dict[str, Any]) -> None:
         if self._commands is not None:
-            self._commands.write(json.dumps({"t": self.clock(), **rec}) + "\n")
+            self._commands.write(json.dumps({"t": self.clock(), "cycle": self.cycle_no, **rec}) + "\n")
 
     def close(self) -> None:
         if self._commands is not None:

@@ -1,24 +1,40 @@
 """The host process: bus link, robot and tracker clients, fixtures and the control loop, with the operator
 socket for the console. Built from the world's ``endpoints.json`` in simulation, or from the same keys
 describing real devices.
+
+One loop owns the robot for the life of the host (``docs/control-loop.md``): :meth:`HostRuntime.start`
+starts the control loop's thread at bring-up, real-time and on its own CPU, and it runs until
+:meth:`HostRuntime.close`. It alone services the link (heartbeat, bus), reads the robot and commands it.
+Every other thread -- the procedures of bring-up, a scenario, the operator socket's -- hands work to it:
+:meth:`HostRuntime.call` runs a function between two cycles, :meth:`HostRuntime.move` installs a motion
+source; nobody else sends on the bus or moves the robot, so there is nothing to hand over and no gap in
+the heartbeat between one procedure and the next.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sys
+import threading
 import time
+import traceback
+from collections import deque
 from collections.abc import Callable
+from concurrent.futures import Future
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
 from raess.bus import Link, Received, open_bus
 from raess.config import Config, firmware_parameters
 from raess.control.loop import ControlLoop, TargetPolicy
+from raess.control.modes import Mode
 from raess.control.operator_socket import OperatorSocket, Request
 from raess.control.path_loading import PathExecution
+from raess.control.sources import BringUpLimits, MoveSource, Workspace
 from raess.devices.robot import RobotClient, describe_safety
 from raess.devices.tracker import TrackerClient
 from raess.fixtures import FixtureSet
@@ -31,6 +47,16 @@ from raess.session import Session
 from raess.sockpath import socket_path
 
 ACK_TIMEOUT_S = 0.5
+CALL_TIMEOUT_S = 5.0  # a call into the loop thread that has not run by then: the loop is gone or stuck
+# the GIL is handed to the waiting loop thread after this long at the latest (CPython's default is 5 ms, more
+# than half a 500 Hz cycle): the procedures' and the operator socket's threads share the interpreter with it
+SWITCH_INTERVAL_S = 0.0005
+T = TypeVar("T")
+
+
+class LoopGone(RuntimeError):
+    """The control loop's thread ended (an exception in a cycle, or the host closing): nothing moves the
+    robot any more, and the firmware's host watchdog drops the run permit."""
 
 
 @dataclass
@@ -79,17 +105,25 @@ class HostRuntime:
         devices: Devices,
         session: Session,
         *,
-        registration: np.ndarray,
-        fixtures: FixtureSet,
-        policy: TargetPolicy,
+        registration: np.ndarray | None = None,
+        fixtures: FixtureSet | None = None,
+        policy: TargetPolicy | None = None,
         nasal_axis: np.ndarray | None = None,
     ) -> None:
         self.cfg = cfg
         self.session = session
         self.link, self.robot, self.tracker = devices.link, devices.robot, devices.tracker
+        self.profile_name = cfg["firmware"]["default_profile"]
+        if fixtures is None:  # bring-up: the force layer alone until the nostril is fitted
+            fixtures = FixtureSet([ForceFixture(cfg.profile(self.profile_name), v_free_mm_s=cfg["fixture"]["v0_mm_s"])])
         self.fixtures = fixtures
         self.force_fixture = next((f for f in fixtures.fixtures if isinstance(f, ForceFixture)), None)
-        self.profile_name = cfg["firmware"]["default_profile"]
+        self.bringup = BringUpLimits.from_config(cfg)
+        self.workspace: Workspace | None = None  # set from the robot's first state (start)
+        self._calls: deque[tuple[Callable[[], Any], Future[Any]]] = deque()
+        self._thread: threading.Thread | None = None
+        self._closing = threading.Event()
+        self._failure: BaseException | None = None
         self.loop = ControlLoop(
             cfg, self.robot, self.link, self.tracker, fixtures, policy, registration, session=session,
             **({"nasal_axis": nasal_axis} if nasal_axis is not None else {}),
@@ -197,6 +231,8 @@ class HostRuntime:
         return {
             "t": time.time(),
             "mode": loop.mode.value,
+            "status": int(loop.status),
+            "status_name": loop.status.name,
             "reason": loop.reason,
             "inhibit": loop.operator.inhibit,
             "robot": {
@@ -278,31 +314,37 @@ class HostRuntime:
             self._next_status = now + 0.1
             self.operator.publish(self.status())
 
-    def bridge(self, end: Callable[[], None]) -> None:
-        """Someone else services the link (heartbeat, bus) until :meth:`take_over`: ``end`` stops them."""
-        self._bridge = end
+    # ---- the loop's thread: started at bring-up, ended by close() --------------------------------------
+    def start(self) -> HostRuntime:
+        """Start the control loop's thread (idempotent). From here on it alone services the link and commands
+        the robot; the bring-up workspace is centred on the robot's pose now."""
+        if self._thread is not None:
+            return self
+        self.workspace = Workspace(self.robot.read().tcp_mm.copy(), self.bringup.workspace_half_mm)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
+        with starting_off_loop_cpu():  # the thread moves itself onto the loop's CPU (raess.realtime)
+            self._thread = threading.Thread(target=self._serve, name="raess-control-loop", daemon=True)
+            self._thread.start()
+        return self
 
-    def take_over(self) -> None:
-        """From here this runtime (its loop, or a procedure on its devices) services the link itself."""
-        end, self._bridge = getattr(self, "_bridge", None), None
-        if end is not None:
-            end()
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
 
-    def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
+    def _serve(self) -> None:
         from raess.gc_pauses import freeze_for_realtime
         from raess.realtime import onto_loop_cpu, try_realtime
 
-        self.take_over()
-        self._record_preparation_pauses()
         self.event("scheduling", try_realtime())
         self.event("cpu", onto_loop_cpu())
         freeze_for_realtime()  # no walk over the set-up's objects inside the loop (raess.gc_pauses)
+        self._record_preparation_pauses()
         meter = PauseMeter()
         loop = self.loop
-        t0 = time.monotonic()
-        k = 0
+        t0, k = time.monotonic(), 0
         try:
-            while not should_stop() and (duration is None or time.monotonic() - t0 < duration):
+            while not self._closing.is_set():
+                self._run_calls()
                 loop.cycle()
                 t_house = time.monotonic()
                 self.after_cycle()
@@ -313,8 +355,113 @@ class HostRuntime:
                     self.event("gc_pause", f"generation {gen}: {d * 1000:.1f} ms")
                 k += 1
                 t0 = self._pace(loop.period, t0, k)
+        except BaseException as exc:  # recorded; the heartbeat has stopped, so the firmware drops the permit
+            self._failure = exc
+            self.session.event("loop_failed", text=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+            try:
+                self.loop.hold_for_shutdown()
+            except Exception as hold_exc:
+                self.session.event("close_error", text=f"hold after the loop failed: {hold_exc}")
         finally:
-            meter.close()  # the thread keeps the loop's CPU: between runs it runs procedures (realtime.on_loop_cpu)
+            meter.close()
+            for _fn, fut in self._drain_calls():
+                fut.set_exception(LoopGone("the control loop ended"))
+
+    def _drain_calls(self) -> list[tuple[Callable[[], Any], Future[Any]]]:
+        out = []
+        while self._calls:
+            out.append(self._calls.popleft())
+        return out
+
+    def _run_calls(self) -> None:
+        for fn, fut in self._drain_calls():
+            if fut.set_running_or_notify_cancel():
+                try:
+                    fut.set_result(fn())
+                except Exception as exc:
+                    fut.set_exception(exc)
+
+    def _check_alive(self) -> None:
+        if self._failure is not None:
+            raise LoopGone(f"the control loop failed: {type(self._failure).__name__}: {self._failure}")
+        if self._thread is not None and not self._thread.is_alive():
+            raise LoopGone("the control loop has ended")
+
+    def call_soon(self, fn: Callable[[], T]) -> Future[T]:
+        """Run ``fn`` in the loop's thread before its next cycle; the future has its result. Before the thread
+        has started (or from inside it), ``fn`` runs at once."""
+        fut: Future[T] = Future()
+        if self._thread is None or threading.current_thread() is self._thread:
+            fut.set_running_or_notify_cancel()
+            try:
+                fut.set_result(fn())
+            except Exception as exc:
+                fut.set_exception(exc)
+            return fut
+        self._check_alive()
+        self._calls.append((fn, fut))
+        return fut
+
+    def call(self, fn: Callable[[], T], timeout: float = CALL_TIMEOUT_S) -> T:
+        """Run ``fn`` in the loop's thread between two cycles and return its result (or raise its error)."""
+        fut = self.call_soon(fn)
+        try:
+            return fut.result(timeout)
+        except TimeoutError:
+            self._check_alive()
+            raise LoopGone(f"the control loop did not run a call in {timeout} s") from None
+
+    def set_following(
+        self, registration: np.ndarray, fixtures: FixtureSet, policy: TargetPolicy, nasal_axis: np.ndarray
+    ) -> None:
+        """Bring-up is done: the tracker registration, the fixtures and the following policy, installed
+        together between two cycles."""
+
+        def install() -> None:
+            loop = self.loop
+            loop.registration, loop.fixtures, loop.policy = registration, fixtures, policy
+            loop.nasal_axis = np.asarray(nasal_axis, float)
+            self.fixtures = fixtures
+            self.force_fixture = next((f for f in fixtures.fixtures if isinstance(f, ForceFixture)), None)
+            if self.force_fixture is not None:  # the zone the firmware reports now, not the new fixture's None
+                force = self.link.latest("Force")
+                zone = str(force.signals["Zone"]) if force else None
+                self.force_fixture.update(zone, self.cfg.profile(self.profile_name))
+
+        self.call(install)
+
+    def set_policy(self, policy: TargetPolicy) -> None:
+        """Replace the following policy between two cycles (a scenario's probe, the planned path)."""
+        self.call(lambda: setattr(self.loop, "policy", policy))
+
+    def move(self, goal_4x4_mm: np.ndarray, name: str = "procedure move") -> MoveSource:
+        """Install a procedure move (raess.control.sources.MoveSource) in the loop; returns it (its ``done``).
+
+        The goal must lie inside the bring-up workspace box; the loop moves only while the left pedal is held
+        and every input is fresh, at no more than the bring-up limits and the force layer allow."""
+        if self.workspace is not None:
+            self.workspace.check(np.asarray(goal_4x4_mm, float)[:3, 3], name)
+        src = MoveSource(np.asarray(goal_4x4_mm, float), self.bringup, name=name)
+        self.call(lambda: setattr(self.loop, "source", src))
+        return src
+
+    def end_move(self, src: MoveSource) -> None:
+        """Take a procedure's source out of the loop (done, or abandoned)."""
+        self.call(lambda: setattr(self.loop, "source", None) if self.loop.source is src else None)
+
+    @property
+    def stopped(self) -> bool:
+        return self.loop.mode is Mode.STOPPED
+
+    def run(self, duration: float | None = None, should_stop: Callable[[], bool] = lambda: False) -> None:
+        """Let the loop run for ``duration`` s (None: until ``should_stop``), starting it if needed; the caller
+        waits. Raises LoopGone if the loop's thread ends meanwhile."""
+        self.start()
+        t0 = time.monotonic()
+        while not should_stop() and (duration is None or time.monotonic() - t0 < duration):
+            self._check_alive()
+            time.sleep(0.005)
+        self._check_alive()
 
     def _record_preparation_pauses(self) -> None:
         meter, self.preparation_pauses = self.preparation_pauses, None
@@ -334,6 +481,13 @@ class HostRuntime:
         return t0
 
     def close(self) -> None:
+        """End the loop's thread (the robot held first), then every device."""
+        if self._thread is not None and self._thread.is_alive():
+            with contextlib.suppress(Exception):
+                self.call(self._hold_now, timeout=1.0)
+        self._closing.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
         closers = (self._record_preparation_pauses, self.operator.close, self.loop.close, self.tracker.stop,
                    self.robot.close, self.link.close)  # fmt: skip
         for f in closers:
@@ -341,6 +495,10 @@ class HostRuntime:
                 f()
             except Exception as exc:
                 self.session.event("close_error", text=str(exc))
+
+    def _hold_now(self) -> None:
+        self.loop.source = None
+        self.loop.hold_for_shutdown()
 
 
 def load_endpoints(path: str | Path) -> dict[str, Any]:

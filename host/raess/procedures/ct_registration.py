@@ -63,15 +63,13 @@ def register_ct(
     fid = np.asarray(fiducials_ct_mm, float)
     robot_pts = []
     for i, p in enumerate(fid):
-        with svc.keepalive():  # the request may block (a socket, a person): never go quiet meanwhile
-            touch(i, p)
+        touch(i, p)  # it may block (a socket, a person): the loop keeps the heartbeat meanwhile
         svc.wait(settle_s)
         pose = svc.mean_pose(tool, dwell_s)
         robot_pts.append((robot_from_tracker @ pose)[:3, 3])
     robot = np.array(robot_pts)
     try:
-        with svc.keepalive():
-            reg = register_points(fid, robot)
+        reg = register_points(fid, robot)
     except RegistrationError as exc:
         raise ProcedureError(f"CT registration failed: {exc}") from None
     return CTRegistration(reg.transform, fid, robot, float(reg.fre_mm), reg.residuals_mm.round(4).tolist(),

@@ -15,16 +15,17 @@ from raess.registration.circle_fit import CircleFit, fit_circle
 
 
 def collect_rim(svc: Service, robot_from_tracker: np.ndarray, seconds: float, tool: str = "instrument") -> np.ndarray:
+    """The tool's tracked positions (robot frame, mm) over ``seconds``, as the loop took them."""
+    seen: dict[int, np.ndarray] = {}
     end = time.monotonic() + seconds
-    pts = []
+    svc.frames.clear()
     while time.monotonic() < end:
-        svc.frames.clear()
-        svc.tick()
-        for f in svc.frames:
+        svc.wait(0.1)
+        for f in list(svc.frames):  # the loop keeps the newest few hundred frames: read them often
             pose = f.poses.get(tool)
             if pose is not None:
-                pts.append((robot_from_tracker @ pose)[:3, 3])
-        time.sleep(svc.period_s)
+                seen[f.frame] = (robot_from_tracker @ pose)[:3, 3]
+    pts = list(seen.values())
     if len(pts) < 12:
         raise ProcedureError(f"only {len(pts)} rim points were tracked in {seconds} s")
     return np.array(pts)

@@ -42,17 +42,17 @@ class TrackerRegistration:
 
 
 def register_tracker(svc: Service, n_poses: int = 10, marker: str = "endoscope") -> TrackerRegistration:
-    start = svc.robot.read()
+    start = svc.state()
     centre = transform(rotvec_to_matrix(start.tcp_pose[3:]), start.tcp_pose[:3] * 1000.0)
     pairs = []
-    for pose in plan_hand_eye_poses(centre, n_poses=n_poses, tilt_deg=15.0, offset_mm=25.0):
-        svc.move_to(pose)
-        reached = svc.robot.read()
+    for k, pose in enumerate(plan_hand_eye_poses(centre, n_poses=n_poses, tilt_deg=15.0, offset_mm=25.0)):
+        svc.move_to(pose, f"hand-eye pose {k + 1}/{n_poses}")
+        svc.wait(0.3)  # the servo settles before the marker is averaged
+        reached = svc.state()
         g = transform(rotvec_to_matrix(reached.tcp_pose[3:]), reached.tcp_pose[:3] * 1000.0)
         pairs.append((g, svc.mean_pose(marker)))
-    svc.move_to(centre)
-    with svc.keepalive():  # the solution takes ~100 ms: the firmware's host timeout
-        return _solve(pairs, centre)
+    svc.move_to(centre, "hand-eye: back to the start")
+    return _solve(pairs, centre)  # ~100 ms, in this thread: the loop keeps the heartbeat meanwhile
 
 
 def _solve(pairs: list[tuple[np.ndarray, np.ndarray]], centre: np.ndarray) -> TrackerRegistration:

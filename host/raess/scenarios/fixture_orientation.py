@@ -94,14 +94,14 @@ def ground_truth_angles(session: Path) -> dict[str, np.ndarray]:
 
 
 def _following(session: Path, t: np.ndarray) -> np.ndarray:
-    from raess.scenarios.report import _events, _follow_windows
+    from raess.scenarios.report import _events, _follow_windows, bringup_done_mono
 
     with open(session / "world" / "world.csv") as f:
         wrows = list(csv.DictReader(f))
     wt = np.array([float(r["t"]) for r in wrows])
     rt = np.array([float(r["robot_t"]) for r in wrows])
     on = np.zeros(len(t), bool)
-    for a, b in _follow_windows(_events(session / "world" / "world_events.jsonl")):
+    for a, b in _follow_windows(_events(session / "world" / "world_events.jsonl"), bringup_done_mono(session)):
         ra, rb = np.interp([a, min(b, wt[-1])], wt, rt)
         on |= (t >= ra) & (t <= rb)
     return on

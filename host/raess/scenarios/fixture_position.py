@@ -86,14 +86,14 @@ def make_fixture_position_report(session: Path, out: Path) -> dict[str, Any]:
     dt = float(np.median(np.diff(t)))
     speed = np.linalg.norm(savgol_filter(tip, 9, 2, deriv=1, delta=dt, axis=0), axis=1)
     # the following window: the world's pedal events, mapped to the robot's clock through world.csv
-    from raess.scenarios.report import _events, _follow_windows
+    from raess.scenarios.report import _events, _follow_windows, bringup_done_mono
 
     with open(session / "world" / "world.csv") as f:
         wrows = list(csv.DictReader(f))
     wt = np.array([float(r["t"]) for r in wrows])
     rt = np.array([float(r["robot_t"]) for r in wrows])
     following = np.zeros(len(t), bool)
-    for a, b in _follow_windows(_events(session / "world" / "world_events.jsonl")):
+    for a, b in _follow_windows(_events(session / "world" / "world_events.jsonl"), bringup_done_mono(session)):
         ra, rb = np.interp([a, min(b, wt[-1])], wt, rt)
         following |= (t >= ra) & (t <= rb)
     sel = following & (np.abs(z - PROBE_HEIGHT_MM) < 1.0) & (np.gradient(radial, t) > 0.05)

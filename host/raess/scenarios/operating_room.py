@@ -105,7 +105,7 @@ def _bring_up(session: Path, robot_host: str) -> tuple[WorldHandle, subprocess.P
     with open(session / "host.log", "w") as log:
         host = subprocess.Popen(
             [sys.executable, "-m", "raess.host_process", str(session / "world" / "endpoints.json"), str(session),
-             "--no-hyperboloid", "--hand", "none"],
+             "--no-hyperboloid", "--hand", "none", "--halt-on-stop"],
             stdout=log, stderr=subprocess.STDOUT,
         )  # fmt: skip
     deadline = time.monotonic() + HOST_READY_S

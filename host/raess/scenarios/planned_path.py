@@ -121,17 +121,11 @@ def run_planned_path(
     runtime = None
     try:
         runtime = prepare_host(cfg, world.endpoints, session, ctl, quick, log=log)
-        runtime.take_over()  # the CT registration services the link itself
         log("registering the CT: the surgeon touches the fiducials with the tracked pointer")
-        svc = Service(runtime.link, runtime.robot, runtime.tracker)
+        svc = Service(runtime)
         robot_from_tracker = runtime.loop.registration
         reg = register_ct(svc, robot_from_tracker, FIDUCIALS_CT_MM,
                           lambda i, p: ctl.call("point", mm=apply(T_true, p)[0].tolist()))  # fmt: skip
-        # serviced from here until the runtime's loop takes over (its first run): a gap between the end of a
-        # keepalive and the loop's first cycle went quiet for 119 ms once (a HOST_LOST before execution)
-        keep = contextlib.ExitStack()
-        keep.enter_context(svc.keepalive())
-        runtime.bridge(keep.close)
         ctl.call("point", mm=apply(T_true, REST_CT_MM)[0].tolist())
         reg.save(session.dir / "ct_registration.json")
         plan_mm = np.asarray(json.loads((session.dir / "plan" / "path.json").read_text())["path"]["mm"])
@@ -140,7 +134,7 @@ def run_planned_path(
                       tre_expected_max_mm=float(reg.tre_mm(plan_mm).max()), error_vs_world=err,
                       fiducials=len(reg.fiducials_ct_mm))  # fmt: skip
         log(f"CT registration FRE {reg.fre_mm:.3f} mm; error on the path vs the world: max {err['max_mm']:.3f} mm")
-        runtime.paths.ct_registration = reg.T_robot_ct
+        runtime.call(lambda: setattr(runtime.paths, "ct_registration", reg.T_robot_ct))
         bad = _call_while_running(runtime, "load_path", 20.0, file=str(session.dir / "no-such-path.json"))
         session.event("load_path_reply", case="missing file", **bad)
         if bad.get("ok"):
@@ -222,7 +216,7 @@ def executed_path(session: Path) -> dict[str, Any]:
     from raess.planning.collision import TissueMap
     from raess.planning.grid import build_grid
     from raess.planning.loaders import load_ct
-    from raess.scenarios.report import ReportError, _follow_windows
+    from raess.scenarios.report import ReportError, _follow_windows, bringup_done_mono
 
     world = session / "world"
     ep = json.loads((world / "endpoints.json").read_text())
@@ -232,7 +226,7 @@ def executed_path(session: Path) -> dict[str, Any]:
     plan_w = apply(T_true, plan_ct)
     events = _events(session / "events.jsonl")
     loaded = next((e for e in events if e.get("kind") == "path_loaded"), None)
-    wins = _follow_windows(_events(world / "world_events.jsonl"))
+    wins = _follow_windows(_events(world / "world_events.jsonl"), bringup_done_mono(session))
     if loaded is None or not wins:
         raise ReportError(f"{session}: no path was loaded or the left pedal was never held")
     wt, wrt, fmag = _world_clock(world)

@@ -8,7 +8,6 @@ working volume around the nostril (a 40 mm cube), where the endoscope works: |T_
 
 from __future__ import annotations
 
-import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -16,11 +15,11 @@ from typing import Any
 import numpy as np
 
 from raess.config import load_config
-from raess.control.runtime import Devices
+from raess.control.runtime import Devices, HostRuntime
 from raess.gc_pauses import freeze_for_realtime
 from raess.procedures.registration import register_tracker
 from raess.procedures.service import Service
-from raess.realtime import on_loop_cpu
+from raess.realtime import normal_scheduling, on_loop_cpu, scheduling_restored
 from raess.runner import WorldHandle
 from raess.session import Session
 
@@ -42,15 +41,22 @@ def run_registration(report_dir: Path | None, quick: bool, session_root: str) ->
     for k in range(placements):
         print(f"[registration] tracker placement {k + 1}/{placements}", flush=True)
         world = WorldHandle(session.dir / f"world-{k}", extra=["--camera-seed", str(k), "--host", f"127.0.0.{50 + k}"])
-        devices = None
+        from raess_sim.world.control import ControlClient
+
+        runtime = None
+        ctl = ControlClient(world.endpoints["control"])
         try:
             devices = Devices.open(
                 cfg, world.endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"])
             )
-            svc = Service(devices.link, devices.robot, devices.tracker)
+            runtime = HostRuntime(cfg, devices, session)
             freeze_for_realtime()  # as a host's procedures run (raess.scenarios.runner.prepare_host)
-            with on_loop_cpu():
+            with scheduling_restored(), on_loop_cpu():
+                normal_scheduling()
+                runtime.start()
+                svc = Service(runtime)
                 svc.clear_power_on_stop()
+                ctl.call("pedal", which="left", pressed=True)  # the dead-man, held while the robot moves
                 reg = register_tracker(svc, n_poses=8 if quick else 12)
             truth = json.loads((session.dir / f"world-{k}" / "scene_truth.json").read_text())
             true_rt = np.linalg.inv(np.array(truth["cam_from_world"]))
@@ -61,10 +67,9 @@ def run_registration(report_dir: Path | None, quick: bool, session_root: str) ->
             session.event("placement", index=k, fre_mm=reg.fre_mm, tre_estimate_mm=reg.tre_mm,
                           true_error_mm=err.round(4).tolist())  # fmt: skip
         finally:
-            if devices is not None:
-                for f in (devices.tracker.stop, devices.robot.close, devices.link.close):
-                    with contextlib.suppress(Exception):
-                        f()
+            if runtime is not None:
+                runtime.close()
+            ctl.close()
             world.stop()
     session.close()
     out = report_dir or session.dir / "report"

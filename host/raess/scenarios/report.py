@@ -41,10 +41,18 @@ def _events(path: Path) -> list[dict[str, Any]]:
     return out
 
 
-def _follow_windows(world_events: list[dict[str, Any]]) -> list[tuple[float, float]]:
+def bringup_done_mono(session: Path) -> float:
+    """When the host's bring-up ended (host monotonic clock; the world's events carry the same clock as
+    ``mono``): the left pedal is held during bring-up's moves too, so the following windows start after it."""
+    done = [e for e in _events(session / "events.jsonl") if e.get("kind") == "bringup_done"]
+    return float(done[-1]["mono"]) if done else float("-inf")
+
+
+def _follow_windows(world_events: list[dict[str, Any]], after_mono: float = float("-inf")) -> list[tuple[float, float]]:
+    """The left pedal's held windows (world clock) that began after ``after_mono`` (host monotonic)."""
     wins, start = [], None
     for e in world_events:
-        if e.get("kind") == "pedal" and e.get("which") == "left":
+        if e.get("kind") == "pedal" and e.get("which") == "left" and e.get("mono", float("inf")) >= after_mono:
             if e["pressed"] and start is None:
                 start = e["t"]
             elif not e["pressed"] and start is not None:
@@ -76,7 +84,7 @@ def tracking_errors(session: Path) -> tuple[np.ndarray, np.ndarray]:
     cfg = load_config()
     strategy = strategy_from_config(cfg["tracking"])
     world = session / "world"
-    wins = _follow_windows(_events(world / "world_events.jsonl"))
+    wins = _follow_windows(_events(world / "world_events.jsonl"), bringup_done_mono(session))
     nostril = next((e for e in _events(session / "events.jsonl") if e.get("kind") == "nostril"), None)
     if not wins or nostril is None:
         raise ReportError(f"{session}: no following window or no nostril fit recorded")
@@ -117,13 +125,16 @@ def run_validity(session: Path) -> dict[str, Any]:
     path = session / "commands.jsonl"
     stops: list[str] = []
     servo = 0
+    after = bringup_done_mono(session)  # bring-up's own power-on stop is not part of the run
     if path.exists():
         for line in path.read_text().splitlines():
             if '"servoL"' in line:
                 servo += 1
             elif '"STOPPED"' in line:
                 with contextlib.suppress(json.JSONDecodeError):
-                    stops.append(str(json.loads(line).get("reason", "")))
+                    rec = json.loads(line)
+                    if float(rec.get("t", float("inf"))) >= after:
+                        stops.append(str(rec.get("reason", "")))
     problems = [f"stopped during the run: {r}" for r in stops] + ([] if servo else ["no servoL command was sent"])
     return {"valid": not problems, "problems": problems, "servo_commands": servo}
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from raess.config import Config, load_config
+from raess.config import load_config
 from raess.control.runtime import Devices, HostRuntime
 from raess.fixtures import FixtureSet
 from raess.fixtures.factory import build_fixtures
@@ -69,94 +69,101 @@ def make_roms(directory: Path, tools: list[str]) -> list[str]:
 
 
 def prepare_host(
-    cfg, endpoints: dict, session: Session, ctl, quick: bool, log=print, hyperboloid: bool = True
+    cfg,
+    endpoints: dict,
+    session: Session,
+    ctl,
+    quick: bool,
+    log=print,
+    hyperboloid: bool = True,
+    halt_on_stop: bool = True,
 ) -> HostRuntime:
-    """What a host does before it follows: clear the power-on stop, register (hand-eye), fit the nostril.
+    """What a host does before it follows, all of it through its running control loop: clear the power-on
+    stop, register (hand-eye), fit the nostril, then set following up.
 
-    ``ctl`` is the world's control socket (the simulated surgeon traces the rim); with real devices the
-    surgeon does it by hand while the same code records.
+    ``ctl`` is the world's control socket: the simulated surgeon holds the left pedal while the robot moves
+    to the hand-eye poses and traces the rim; with real devices (``ctl`` None) the surgeon does both.
+    ``halt_on_stop``: a stop during bring-up ends it with the reason (scenarios); otherwise bring-up waits
+    for the operator's clear and resumes at the step it halted at (the host at the console).
     """
     from raess.gc_pauses import PauseMeter, freeze_for_realtime
-    from raess.realtime import onto_loop_cpu, try_realtime
+    from raess.realtime import normal_scheduling, onto_loop_cpu
 
-    # the procedures carry the heartbeat as much as the loop does: real-time, and on the loop's CPU (idle
-    # until the loop runs; realtime.on_loop_cpu) from here on; the devices' threads start off it
-    session.event("scheduling", text=try_realtime())
-    session.event("cpu", text=onto_loop_cpu())
-    # and no full collection over the caller's heap while they do (raess.gc_pauses): one stops every thread,
-    # the keepalive's too, for as long as it walks -- in a CI test process, after hundreds of tests, the host
-    # went quiet for 185 and 356 ms between two procedures (HOST_LOST before execution)
+    # this thread hands its work to the loop and waits: on the loop's CPU at normal priority it runs only
+    # while the loop sleeps, and is never preempted by the world or the firmware while it holds the GIL
+    normal_scheduling()
+    session.event("cpu", text=f"procedures: {onto_loop_cpu()}")
+    # no full collection over the caller's heap while the loop runs (raess.gc_pauses): one stops every thread
     freeze_for_realtime()
-    pauses = PauseMeter()  # the collections that remain, recorded when the loop first runs (HostRuntime.run)
+    pauses = PauseMeter()  # the collections before the loop's first cycle, recorded by the loop
     try:
         devices = Devices.open(cfg, endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"]))
     except BaseException:
         pauses.close()
         raise
+    runtime = None
     try:
-        runtime = _prepare(cfg, devices, session, ctl, quick, log, hyperboloid)
+        runtime = HostRuntime(cfg, devices, session)
+        runtime.preparation_pauses = pauses
+        runtime.start()
+        bring_up(runtime, ctl, quick, log, hyperboloid, halt_on_stop)
     except BaseException:
-        for f in (pauses.close, devices.tracker.stop, devices.robot.close, devices.link.close):
-            with contextlib.suppress(Exception):
-                f()
+        if runtime is not None:
+            runtime.close()
+        else:
+            for f in (pauses.close, devices.tracker.stop, devices.robot.close, devices.link.close):
+                with contextlib.suppress(Exception):
+                    f()
         raise
-    runtime.preparation_pauses = pauses
     return runtime
 
 
-def _prepare(
-    cfg: Config,
-    devices: Devices,
-    session: Session,
+def bring_up(
+    runtime: HostRuntime,
     ctl: Any,
     quick: bool,
     log: Callable[[str], None],
     hyperboloid: bool = True,
-) -> HostRuntime:
-    svc = Service(devices.link, devices.robot, devices.tracker)
+    halt_on_stop: bool = True,
+) -> None:
+    """Power-on clear -> hand-eye registration -> rim trace and nostril fit -> following set up."""
+    from raess.geometry import rotvec_to_matrix
+
+    cfg, session = runtime.cfg, runtime.session
+    svc = Service(runtime, halt_on_stop=halt_on_stop)
     log("clearing the firmware's power-on stop")
     svc.clear_power_on_stop()
     log("registering tracker to robot (hand-eye)")
+    if ctl is not None:
+        ctl.call("pedal", which="left", pressed=True)  # the dead-man, held while the robot moves
+    else:
+        log("hold the left pedal: the robot moves to the hand-eye poses only while it is held")
     reg = register_tracker(svc, n_poses=8 if quick else 12)
-    with svc.keepalive():
-        reg.save(session.dir / "registration.json")
-        session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
+    if ctl is not None:
+        ctl.call("pedal", which="left", pressed=False)
+    reg.save(session.dir / "registration.json")
+    session.event("registration", fre_mm=reg.fre_mm, tre_mm=reg.tre_mm, residual_mm=reg.residual_mm)
     log(f"registration FRE {reg.fre_mm:.3f} mm; tracing the nostril rim")
-    ctl.call("scenario", name="trace-rim")
+    if ctl is not None:
+        ctl.call("scenario", name="trace-rim")
     pts = collect_rim(svc, reg.robot_from_tracker, 6.5)
-    from raess.geometry import rotvec_to_matrix
-
-    tcp = devices.robot.read().tcp_pose  # the scope points into the nose during the procedure
+    tcp = svc.state().tcp_pose  # the scope points into the nose during the procedure
     into_nose = rotvec_to_matrix(tcp[3:]) @ np.array([0.0, 0.0, 1.0])
-    # serviced from here until the runtime's loop (or a procedure) takes over: the caller's set-up between
-    # this return and its first cycle (policy, world calls) must not go quiet for the host timeout (HOST_LOST)
-    keep = contextlib.ExitStack()
-    keep.enter_context(svc.keepalive())
-    try:
-        circle = fit_nostril(pts, into_nose)
-        session.event("nostril", centre_mm=circle.center_mm.tolist(), radius_mm=circle.radius_mm,
-                      normal=circle.normal.tolist(), rms_mm=circle.rms_mm)  # fmt: skip
-        fixtures: FixtureSet = build_fixtures(cfg, circle)
-        if not hyperboloid:
-            fixtures = FixtureSet([f for f in fixtures.fixtures if getattr(f, "name", "") != "hyperboloid"])
-        session.event("fixtures", names=[getattr(f, "name", type(f).__name__) for f in fixtures.fixtures])
-        period = 1 / 125 if cfg["robot"]["controller"].startswith("3") else 1 / 500
-        hyp = next((f.geometry for f in fixtures.fixtures if getattr(f, "name", "") == "hyperboloid"), None)
-        policy = FollowPolicy.from_config(cfg, period, circle.center_mm, circle.normal, fixture=hyp)
-        runtime = HostRuntime(cfg, devices, session, registration=reg.robot_from_tracker, fixtures=fixtures,
-                              policy=policy, nasal_axis=circle.normal)  # fmt: skip
-    except BaseException:
-        keep.close()
-        raise
-    runtime.bridge(keep.close)
-    return runtime
+    circle = fit_nostril(pts, into_nose)
+    session.event("nostril", centre_mm=circle.center_mm.tolist(), radius_mm=circle.radius_mm,
+                  normal=circle.normal.tolist(), rms_mm=circle.rms_mm)  # fmt: skip
+    fixtures: FixtureSet = build_fixtures(cfg, circle)
+    if not hyperboloid:
+        fixtures = FixtureSet([f for f in fixtures.fixtures if getattr(f, "name", "") != "hyperboloid"])
+    session.event("fixtures", names=[getattr(f, "name", type(f).__name__) for f in fixtures.fixtures])
+    hyp = next((f.geometry for f in fixtures.fixtures if getattr(f, "name", "") == "hyperboloid"), None)
+    policy = FollowPolicy.from_config(cfg, runtime.loop.period, circle.center_mm, circle.normal, fixture=hyp)
+    runtime.set_following(reg.robot_from_tracker, fixtures, policy, circle.normal)
+    session.event("bringup_done")
 
 
 def close_runtime(runtime: HostRuntime) -> None:
-    for f in (runtime.take_over, runtime.operator.close, runtime.loop.close, runtime.tracker.stop, runtime.robot.close,
-              runtime.link.close):  # fmt: skip
-        with contextlib.suppress(Exception):  # reach every device
-            f()
+    runtime.close()
 
 
 def _session_events(session: Session) -> list[dict[str, Any]]:
@@ -173,7 +180,7 @@ class StoppedBeforeExecution(RuntimeError):
 def refuse_if_stopped(runtime: HostRuntime, session: Session, log: Callable[[str], None]) -> None:
     """A stop latched while preparing ends the run with its reason (a report of a run that never moved would
     read as a result); the session keeps it as a ``refused`` event."""
-    runtime.run(0.3)
+    runtime.run(0.1)
     if runtime.loop.mode.value != "STOPPED":
         return
     st = runtime.link.latest("SafetyState")
@@ -228,14 +235,14 @@ def _run_scenario(name: str, report_dir: Path | None, quick: bool, session_root:
             from raess.scenarios.fixture_position import probe_policy
 
             nostril = next(e for e in _session_events(session) if e.get("kind") == "nostril")
-            runtime.loop.policy = probe_policy(np.array(nostril["centre_mm"]), np.array(nostril["normal"]),
-                                               runtime.loop.period, cfg["fixture"]["v0_mm_s"])  # fmt: skip
+            runtime.set_policy(probe_policy(np.array(nostril["centre_mm"]), np.array(nostril["normal"]),
+                                            runtime.loop.period, cfg["fixture"]["v0_mm_s"]))  # fmt: skip
         if name == "fixture-orientation":
             from raess.scenarios.fixture_orientation import orientation_probe
 
             nostril = next(e for e in _session_events(session) if e.get("kind") == "nostril")
-            runtime.loop.policy = orientation_probe(np.array(nostril["centre_mm"]), np.array(nostril["normal"]),
-                                                    runtime.loop.period, cfg)  # fmt: skip
+            runtime.set_policy(orientation_probe(np.array(nostril["centre_mm"]), np.array(nostril["normal"]),
+                                                 runtime.loop.period, cfg))  # fmt: skip
         duration = sc.follow_quick_s if quick else sc.follow_s
         print(f"[{name}] following for {duration:.0f} s ({sc.description})", flush=True)
         ctl.call("scenario", name=sc.hand)

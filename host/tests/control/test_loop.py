@@ -8,68 +8,19 @@ the commanded speed never exceeds the fixtures' allowed speed.
 from __future__ import annotations
 
 import uuid
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from loop_rig import Clock, FakeRobot, FakeTracker
 from raess.bus import Link, open_bus
 from raess.config import load_config
 from raess.control.loop import ControlLoop
 from raess.control.modes import Mode
-from raess.devices.robot import NORMAL, SAFEGUARD, RobotState
-from raess.devices.tracker import TrackerFrame
+from raess.devices.robot import NORMAL, SAFEGUARD
 from raess.fixtures import EndoscopeState, FixtureSet, SpeedLimit
 
 pytestmark = pytest.mark.timeout(60)
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 100.0
-
-    def __call__(self) -> float:
-        return self.t
-
-
-@dataclass
-class FakeRobot:
-    clock: Clock
-    tcp: np.ndarray = field(default_factory=lambda: np.array([0.1, -0.4, 0.3, 0.0, 3.14159, 0.0]))
-    bits: int = NORMAL
-    servo: list[np.ndarray] = field(default_factory=list)
-    holds: int = 0
-    silent: bool = False  # the robot link lost: its state no longer arrives
-    command_error: str | None = None  # the robot can no longer be commanded (raess.devices.robot)
-
-    def read(self) -> RobotState:
-        return RobotState(self.tcp.copy(), np.zeros(6), np.zeros(6), self.bits, self.clock.t, self.clock.t)
-
-    def age(self, now: float | None = None) -> float:
-        return 10.0 if self.silent else 0.0
-
-    def servo_l(self, pose, dt, lookahead=0.1, gain=300.0) -> bool:
-        self.servo.append(np.asarray(pose))
-        self.tcp = np.asarray(pose, float)
-        return True
-
-    def hold(self) -> None:
-        self.holds += 1
-
-
-@dataclass
-class FakeTracker:
-    clock: Clock
-    visible: bool = True
-    frame: int = 0
-
-    def poll(self) -> list[TrackerFrame]:
-        self.frame += 3
-        pose = np.eye(4)
-        pose[:3, 3] = (100.0, -400.0, 280.0)
-        return [TrackerFrame(self.frame, self.clock.t, {"instrument": pose if self.visible else None}, {})]
-
-    def is_fresh(self, name: str, timeout_s: float, now: float | None = None) -> bool:
-        return self.visible
 
 
 class Limit:
@@ -107,10 +58,13 @@ def rig():
     host.close()
 
 
-def firmware_says(fw: Link, clock: Clock, state="NORMAL", permit=1, left=1) -> None:
+def firmware_says(fw: Link, clock: Clock, state="NORMAL", permit=1, left=1, zone: str | None = "NORMAL") -> None:
+    """The firmware's periodic frames; ``zone`` None: its Force frames have stopped."""
     fw.send("SafetyState", State=state, Reason="NONE" if state != "STOP" else "FORCE_HIGH", RunPermit=permit,
             Latched=int(state == "STOP"), UptimeMs=int(clock.t * 1000) % 2**32)  # fmt: skip
     fw.send("Pedals", LeftPressed=left)
+    if zone is not None:
+        fw.send("Force", Zone=zone)
 
 
 def run(loop, fw, clock, cycles: int, **firmware) -> None:

@@ -1,82 +1,173 @@
-"""The procedures' link service (raess.procedures.service): the heartbeat keeps its 50 Hz whatever the bus does."""
+"""Procedures through the running control loop (raess.procedures.service) on a simulated clock: the power-on
+clear clears nothing but the power-on stop, and every procedure move is held to the loop's precedence (stop,
+stale inputs, the left pedal) and to the force layer and the bring-up limits."""
 
 from __future__ import annotations
 
-import itertools
-import time
-import uuid
-
 import numpy as np
 import pytest
-from flood_bus import FloodBus
-from raess.bus import Link, open_bus
-from raess.devices.robot import NORMAL, SAFEGUARD, RobotState
-from raess.procedures.service import ProcedureError, Service
+from loop_rig import SteppedRuntime, stepped_runtime
+from raess.control.modes import Status
+from raess.control.sources import WorkspaceError
+from raess.procedures.service import BringUpHalted, ProcedureError, Service
 
-pytestmark = pytest.mark.timeout(30)
-
-
-class Clock:
-    def __init__(self) -> None:
-        self.t = 50.0
-
-    def __call__(self) -> float:
-        return self.t
+pytestmark = pytest.mark.timeout(60)
 
 
-class NoTracker:
-    def poll(self) -> list:
-        return []
+@pytest.fixture
+def rt(tmp_path):
+    r = stepped_runtime(tmp_path)
+    r.start()
+    yield r
+    r.close()
+    r.firmware.link.close()
 
 
-def test_a_babbling_bus_does_not_keep_the_heartbeat_back() -> None:
-    """On the link's clock, a frame always waiting and each read taking 0.1 ms: every tick returns after its
-    read budget (half the 8 ms period), so the heartbeat leaves every 20 ms plus at most one tick -- far
-    inside the firmware's 100 ms host timeout. Before the budget, the first tick never returned (FloodBus
-    raises)."""
-    clock = Clock()
-    bus = FloodBus(clock, clock_step=0.0001)
-    svc = Service(Link(bus, clock=clock), robot=None, tracker=NoTracker())  # type: ignore[arg-type]
-    hb = svc.link.codec.message("HostHeartbeat").frame_id
-    sent_at: list[float] = []
-    while clock.t < 51.0:  # one second of ticks, 8 ms apart as a procedure runs them
-        t, n = clock.t, len(bus.sent)
-        svc.tick()
-        assert clock.t - t <= svc.period_s / 2 + 0.0002  # the read budget, and one frame
-        sent_at += [t] * sum(m.arbitration_id == hb for m in bus.sent[n:])
-        clock.t += svc.period_s
-    assert len(sent_at) >= 40  # 50 Hz, on the 12 ms ticks (8 ms apart plus a 4 ms read): one beat each 24 ms
-    assert max(b - a for a, b in itertools.pairwise(sent_at)) <= 0.020 + svc.period_s + svc.period_s / 2 + 0.0002
-    svc.link.close()
+def goal(rt: SteppedRuntime, dx_mm: float) -> np.ndarray:
+    from raess.geometry import rotvec_to_matrix
+
+    pose = rt.robot.read().tcp_pose
+    g = np.eye(4)
+    g[:3, :3] = rotvec_to_matrix(pose[3:])
+    g[:3, 3] = pose[:3] * 1000.0 + (dx_mm, 0.0, 0.0)
+    return g
 
 
-class StoppingRobot:
-    """Safeguard-stopped after its first servoL, as when the firmware's run permit falls mid-move."""
-
-    def __init__(self) -> None:
-        self.bits, self.holds = NORMAL, 0
-
-    def read(self) -> RobotState:
-        return RobotState(np.array([0.1, -0.4, 0.3, 0.0, 3.1, 0.0]), np.zeros(6), np.zeros(6), self.bits, 0.0, 0.0)
-
-    def servo_l(self, pose, dt) -> bool:
-        self.bits = NORMAL | SAFEGUARD
-        return True
-
-    def hold(self) -> None:
-        self.holds += 1
+def speeds_mm_s(rt: SteppedRuntime) -> np.ndarray:
+    p = np.array([s[:3] for s in rt.robot.servo]) * 1000.0
+    return np.linalg.norm(np.diff(p, axis=0), axis=1) / rt.loop.period
 
 
-def test_a_stop_during_a_move_says_which_layer_stopped_it_and_why() -> None:
-    chan = f"svc-{uuid.uuid4().hex}"
-    fw, host = Link(open_bus(f"virtual:{chan}"), node="FW"), Link(open_bus(f"virtual:{chan}"))
-    fw.send("SafetyState", State="STOP", Reason="HOST_LOST", RunPermit=0, Latched=1, UptimeMs=10)
-    time.sleep(0.01)
-    svc = Service(host, StoppingRobot(), NoTracker())  # type: ignore[arg-type]
-    svc.tick()
-    target = np.eye(4)
-    target[:3, 3] = (110.0, -400.0, 300.0)
-    with pytest.raises(ProcedureError, match=r"safeguard stop.*firmware STOP \(HOST_LOST\), run permit 0"):
-        svc.move_to(target)
-    fw.close()
-    host.close()
+def test_the_power_on_clear_asks_for_power_on_only(rt) -> None:
+    fw = rt.firmware
+    fw.stop("POWER_ON")
+
+    def firmware_clears(r: SteppedRuntime) -> None:
+        if any(c["ClearReason"] == "POWER_ON" for c in fw.commands("StopClearReq")):
+            fw.state, fw.reason, fw.permit, fw.latched = "NORMAL", "NONE", 1, 0
+
+    rt.on_cycle = firmware_clears
+    Service(rt).clear_power_on_stop()
+    asked = {str(c["ClearReason"]) for c in fw.commands("StopClearReq")}
+    assert asked == {"POWER_ON"}
+
+
+@pytest.mark.parametrize("latched", ["HOST_LOST", "OPERATOR_STOP", "FORCE_HIGH"])
+def test_any_other_latched_stop_halts_bring_up_and_is_never_cleared(rt, latched: str) -> None:
+    """A stop a crashed host, the operator or the force layer left latched is the operator's to clear."""
+    rt.firmware.stop(latched)
+    rt.run(0.1)
+    with pytest.raises(BringUpHalted, match=latched):
+        Service(rt).clear_power_on_stop()
+    rt.run(1.0)
+    assert not rt.firmware.commands("StopClearReq")
+    events = (rt.session.dir / "events.jsonl").read_text()
+    assert '"bringup_halted"' in events and latched in events
+
+
+def test_without_halting_bring_up_waits_for_the_operator_then_goes_on(rt) -> None:
+    fw = rt.firmware
+    fw.stop("HOST_LOST")
+    ticks = {"n": 0}
+
+    def operator_clears_after_two_seconds(r: SteppedRuntime) -> None:
+        ticks["n"] += 1
+        if ticks["n"] == int(2.0 / r.loop.period):
+            fw.state, fw.reason, fw.permit, fw.latched = "NORMAL", "NONE", 1, 0
+
+    rt.on_cycle = operator_clears_after_two_seconds
+    Service(rt, halt_on_stop=False).clear_power_on_stop()
+    assert ticks["n"] >= int(2.0 / rt.loop.period)
+    assert not fw.commands("StopClearReq")
+
+
+def test_a_procedure_move_arrives_through_the_loop_within_the_bring_up_speed(rt) -> None:
+    rt.run(0.1)
+    g = goal(rt, 30.0)
+    Service(rt).move_to(g)
+    assert np.linalg.norm(rt.robot.tcp[:3] * 1000.0 - g[:3, 3]) < 0.01
+    v = speeds_mm_s(rt)
+    assert v.max() <= min(rt.bringup.speed_mm_s, rt.cfg["fixture"]["v0_mm_s"]) + 1e-6
+    assert rt.loop.source is None  # taken out once done
+    lines = (rt.session.dir / "commands.jsonl").read_text().splitlines()
+    assert all('"cycle": ' in x for x in lines)
+    assert any('"source": "procedure move"' in x for x in lines)
+
+
+def test_a_procedure_move_in_the_slow_zone_is_at_most_v_s(rt) -> None:
+    rt.firmware.zone = "SLOW"
+    rt.run(0.1)
+    Service(rt).move_to(goal(rt, 10.0))
+    v_s = rt.cfg.profile(rt.profile_name)["v_slow_mm_s"]
+    assert speeds_mm_s(rt).max() <= v_s + 1e-6
+
+
+def test_a_procedure_move_waits_for_the_left_pedal(rt) -> None:
+    fw = rt.firmware
+    fw.left = 0
+    rt.run(0.1)
+    ticks = {"n": 0}
+
+    def press_after_one_second(r: SteppedRuntime) -> None:
+        ticks["n"] += 1
+        if ticks["n"] == int(1.0 / r.loop.period):
+            fw.left = 1
+
+    rt.on_cycle = press_after_one_second
+    t0 = rt.clock.t
+    Service(rt).move_to(goal(rt, 5.0))
+    assert rt.robot.servo_t and min(rt.robot.servo_t) >= t0 + 1.0 - 1e-6  # nothing moved before the press
+
+
+def test_a_stop_during_a_move_ends_it_with_the_reason_and_sends_nothing_after(rt) -> None:
+    fw = rt.firmware
+    rt.run(0.1)
+    ticks = {"n": 0}
+
+    def force_stop_midway(r: SteppedRuntime) -> None:
+        ticks["n"] += 1
+        if ticks["n"] == 40:
+            fw.stop("FORCE_HIGH")
+
+    rt.on_cycle = force_stop_midway
+    with pytest.raises(ProcedureError, match=r"firmware stop: FORCE_HIGH.*safeguard stop.*FORCE_HIGH"):
+        Service(rt).move_to(goal(rt, 30.0))
+    n = len(rt.robot.servo)
+    rt.run(1.0)
+    assert len(rt.robot.servo) == n and rt.loop.status is Status.FIRMWARE_STOP
+    assert not fw.commands("StopClearReq")  # nobody clears it
+
+
+def test_without_halting_a_stopped_move_resumes_after_the_operators_clear(rt) -> None:
+    fw = rt.firmware
+    rt.run(0.1)
+    ticks = {"n": 0}
+
+    def stop_then_clear(r: SteppedRuntime) -> None:
+        ticks["n"] += 1
+        if ticks["n"] == 40:
+            fw.stop("OPERATOR_STOP")
+        if ticks["n"] == 40 + int(1.5 / r.loop.period):
+            fw.state, fw.reason, fw.permit, fw.latched = "NORMAL", "NONE", 1, 0
+
+    rt.on_cycle = stop_then_clear
+    g = goal(rt, 30.0)
+    Service(rt, halt_on_stop=False).move_to(g)
+    assert np.linalg.norm(rt.robot.tcp[:3] * 1000.0 - g[:3, 3]) < 0.01
+    stopped = [t for t in rt.robot.servo_t if 40 * rt.loop.period + 0.02 < t - rt.robot.servo_t[0] < 1.4]
+    assert not stopped  # no command while it was stopped
+
+
+def test_a_goal_outside_the_workspace_box_is_refused_before_anything_moves(rt) -> None:
+    rt.run(0.1)
+    with pytest.raises(WorkspaceError, match="workspace box"):
+        Service(rt).move_to(goal(rt, rt.bringup.workspace_half_mm + 5.0))
+    assert not rt.robot.servo
+
+
+def test_force_frames_that_stop_hold_the_loop(rt) -> None:
+    rt.run(0.1)
+    assert rt.loop.status is not Status.FORCE_STALE
+    rt.firmware.zone = None
+    rt.run(0.2)
+    assert rt.loop.status is Status.FORCE_STALE
