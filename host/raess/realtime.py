@@ -160,26 +160,26 @@ def onto_loop_cpu() -> str:
 
 @contextlib.contextmanager
 def on_loop_cpu() -> Iterator[None]:
-    """Run the block on the loop's CPU, its affinity back on exit, for procedures outside a host (the
-    registration scenario). A host's own thread moves there for good when it prepares (prepare_host: its
-    procedures carry the heartbeat and command the robot as the loop does, and the loop's CPU is idle until
-    it runs) and starts its long-lived threads off it (:func:`starting_off_loop_cpu`). Measured in the
-    fixture-position scenario, 3 runs each: procedures on the other CPU, under the world (SCHED_FIFO 25) and
-    the firmware (30), had their longest heartbeat gap at 41-94 ms (in CI once 101 ms: HOST_LOST in the
-    registration), on the loop's CPU 32-40 ms; and a CI run whose thread went back to the other CPU after
-    the CT registration went quiet there for 356 ms (HOST_LOST). Threads started inside inherit the CPU:
-    start none that outlive the block."""
+    """Run the block on the loop's CPU, its affinity back on exit: a host run inside another program (the
+    registration scenario's placements, :func:`host_placement` for each)."""
     with _affinity(None if (plan := cpu_plan()) is None else plan.loop):
         yield
 
 
-@contextlib.contextmanager
-def starting_off_loop_cpu() -> Iterator[None]:
-    """Start long-lived threads and processes inside the block: they begin off the loop's CPU (they inherit
-    the starting thread's affinity); the calling thread -- the host's, on the loop's CPU from its
-    preparation on -- has its own back on exit."""
-    with _affinity(None if (plan := cpu_plan()) is None else plan.rest):
-        yield
+def host_placement() -> str:
+    """Where a host's threads live, decided once: the calling thread -- the host's main thread, before it
+    opens its devices -- goes onto the loop's CPU at normal priority, and every thread it starts (the
+    control loop, which makes itself real-time there; the operator socket's; the device clients') inherits
+    that CPU; the processes it starts go off it (:func:`unprivileged_children`).
+
+    Threads of one interpreter share its lock. Measured in a soak with the host's other threads on the
+    CPU the world (SCHED_FIFO 25) and the firmware (30) use: one of them took the lock while the loop
+    read the bus and was then kept off its CPU by those real-time processes for 259 ms -- the loop waited
+    for the lock, missed five heartbeats and the firmware stopped (HOST_LOST). On the loop's CPU they run
+    only while the loop sleeps, the loop preempts them at once, and the lock comes back within the switch
+    interval."""
+    normal_scheduling()
+    return _move_to("loop")
 
 
 def _move_to(side: str) -> str:

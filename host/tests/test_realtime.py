@@ -118,23 +118,31 @@ def test_procedures_run_on_the_loop_cpu_and_give_it_back() -> None:
 
 
 @pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="a CPU of its own for the loop needs two CPUs")
-def test_a_host_on_the_loop_cpu_starts_its_long_lived_threads_off_it() -> None:
-    from raess.realtime import cpu_plan, onto_loop_cpu, starting_off_loop_cpu
+def test_a_host_keeps_its_threads_on_the_loop_cpu_and_its_processes_off_it() -> None:
+    """Threads share the interpreter's lock with the loop: they live on its CPU, where only the loop preempts
+    them; the processes they start live on the others."""
+    import json
+    import subprocess
+
+    from raess.realtime import cpu_plan, host_placement, unprivileged_children
 
     plan = cpu_plan()
     assert plan is not None
 
-    def body() -> tuple[set[int], set[int], set[int]]:
-        onto_loop_cpu()
+    def body() -> tuple[set[int], set[int], set[int], int]:
+        host_placement()
         seen: list[set[int]] = []
-        with starting_off_loop_cpu():
-            t = threading.Thread(target=lambda: seen.append(os.sched_getaffinity(0)))
-            t.start()
+        t = threading.Thread(target=lambda: seen.append(os.sched_getaffinity(0)))
+        t.start()
         t.join(10)
-        return seen[0], os.sched_getaffinity(0), set(plan.loop)
+        with unprivileged_children():
+            child = subprocess.run(["python3", "-c", "import os; print(sorted(os.sched_getaffinity(0)))"],
+                                   capture_output=True, text=True, timeout=30)  # fmt: skip
+        return seen[0], os.sched_getaffinity(0), set(json.loads(child.stdout)), os.sched_getscheduler(0)
 
-    started, caller, loop = _in_thread(body)  # type: ignore[misc]
-    assert started == set(plan.rest) and caller == loop
+    started, caller, child, policy = _in_thread(body)  # type: ignore[misc]
+    assert started == caller == set(plan.loop) and child == set(plan.rest)
+    assert policy == os.SCHED_OTHER
 
 
 def test_a_plan_is_passed_on_and_garbage_is_a_clear_error() -> None:

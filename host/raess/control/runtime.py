@@ -42,7 +42,6 @@ from raess.fixtures.force import ForceFixture
 from raess.gc_pauses import PauseMeter
 from raess.host_clock import host_uptime_ms
 from raess.protocol import ProtocolError
-from raess.realtime import starting_off_loop_cpu
 from raess.session import Session
 from raess.sockpath import socket_path
 
@@ -78,12 +77,8 @@ class Devices:
 
     @classmethod
     def open(cls, cfg: Config, endpoints: dict[str, Any], session: Session, romfiles: list[str]) -> Devices:
-        # the clients' threads (ur-rtde's receiver) and processes start off the loop's CPU
-        with starting_off_loop_cpu():
-            return cls._open(cfg, endpoints, session, romfiles)
-
-    @classmethod
-    def _open(cls, cfg: Config, endpoints: dict[str, Any], session: Session, romfiles: list[str]) -> Devices:
+        """The clients' threads (ur-rtde's receiver) start where the calling thread runs -- a host's, on the
+        loop's CPU (raess.realtime.host_placement); their processes off it (raess.realtime.unprivileged_children)."""
         link = Link(open_bus(endpoints["firmware"]["bus"]), cfg, session=session)
         robot = RobotClient(endpoints["robot"]["host"], reconnect_interval_s=cfg["robot"]["reconnect_interval_s"])
         session.event("robot_commands", text="ur-rtde's control interface in its own process", pid=robot.commands.pid)
@@ -129,8 +124,7 @@ class HostRuntime:
             **({"nasal_axis": nasal_axis} if nasal_axis is not None else {}),
         )  # fmt: skip
         self.loop.frame_hooks.append(self._on_frame)
-        with starting_off_loop_cpu():  # its threads serve the console, off the loop's CPU
-            self.operator = OperatorSocket(socket_path(session.dir / "host.sock"))
+        self.operator = OperatorSocket(socket_path(session.dir / "host.sock"))
         (session.dir / "host_endpoints.json").write_text(json.dumps({"operator_socket": self.operator.path}))
         self._acks: list[PendingAck] = []
         # the collector's pauses while the host prepared (raess.scenarios.runner.prepare_host), for the record
@@ -322,9 +316,8 @@ class HostRuntime:
             return self
         self.workspace = Workspace(self.robot.read().tcp_mm.copy(), self.bringup.workspace_half_mm)
         sys.setswitchinterval(SWITCH_INTERVAL_S)
-        with starting_off_loop_cpu():  # the thread moves itself onto the loop's CPU (raess.realtime)
-            self._thread = threading.Thread(target=self._serve, name="raess-control-loop", daemon=True)
-            self._thread.start()
+        self._thread = threading.Thread(target=self._serve, name="raess-control-loop", daemon=True)
+        self._thread.start()
         return self
 
     @property

@@ -19,7 +19,7 @@ from raess.control.runtime import Devices, HostRuntime
 from raess.gc_pauses import freeze_for_realtime
 from raess.procedures.registration import register_tracker
 from raess.procedures.service import Service
-from raess.realtime import normal_scheduling, on_loop_cpu, scheduling_restored
+from raess.realtime import host_placement, on_loop_cpu, scheduling_restored
 from raess.runner import WorldHandle
 from raess.session import Session
 
@@ -49,10 +49,10 @@ def run_registration(report_dir: Path | None, quick: bool, session_root: str) ->
             devices = Devices.open(
                 cfg, world.endpoints, session, make_roms(session.dir / "roms", cfg["tracker"]["tools"])
             )
-            runtime = HostRuntime(cfg, devices, session)
             freeze_for_realtime()  # as a host's procedures run (raess.scenarios.runner.prepare_host)
             with scheduling_restored(), on_loop_cpu():
-                normal_scheduling()
+                host_placement()
+                runtime = HostRuntime(cfg, devices, session)
                 runtime.start()
                 svc = Service(runtime)
                 svc.clear_power_on_stop()

@@ -87,12 +87,10 @@ def prepare_host(
     for the operator's clear and resumes at the step it halted at (the host at the console).
     """
     from raess.gc_pauses import PauseMeter, freeze_for_realtime
-    from raess.realtime import normal_scheduling, onto_loop_cpu
+    from raess.realtime import host_placement
 
-    # this thread hands its work to the loop and waits: on the loop's CPU at normal priority it runs only
-    # while the loop sleeps, and is never preempted by the world or the firmware while it holds the GIL
-    normal_scheduling()
-    session.event("cpu", text=f"procedures: {onto_loop_cpu()}")
+    # this thread and every thread it starts on the loop's CPU at normal priority (raess.realtime)
+    session.event("cpu", text=f"host threads: {host_placement()}")
     # no full collection over the caller's heap while the loop runs (raess.gc_pauses): one stops every thread
     freeze_for_realtime()
     pauses = PauseMeter()  # the collections before the loop's first cycle, recorded by the loop
