@@ -7,7 +7,7 @@ export PATH := $(CURDIR)/$(VENV)/bin:$(PATH)
 FUZZ_SECONDS ?= 60
 
 .PHONY: all bootstrap run test test-python test-firmware lint vectors vectors-check fuzz \
-        hil hil-vcan bench lock clean firmware-native firmware-avr
+        hil hil-vcan soak bench lock clean firmware-native firmware-avr
 
 all: test
 
@@ -19,7 +19,7 @@ run: bootstrap firmware-native
 	$(PY) -m raess run-or
 
 ## everything CI checks
-test: bootstrap lint vectors-check test-firmware test-python fuzz hil-vcan
+test: bootstrap lint vectors-check test-firmware test-python soak fuzz hil-vcan
 	@echo "make test: all suites passed"
 
 lint: bootstrap
@@ -47,8 +47,14 @@ test-python: bootstrap firmware-native
 fuzz: bootstrap
 	$(MAKE) -C firmware fuzz FUZZ_SECONDS=$(FUZZ_SECONDS) PY=$(CURDIR)/$(PY)
 
+## the whole simulated OR round after round for SOAK_MINUTES; fails on any unplanned stop (docs/control-loop.md)
+SOAK_MINUTES ?= 2
+soak: bootstrap firmware-native
+	$(PY) -m raess soak --minutes $(SOAK_MINUTES) --out build/soak
+
 ## end-to-end runs of the firmware binary against the simulators and the host
 hil: bootstrap firmware-native
+	@mkdir -p build
 	RAESS_HIL_REPORT=reports/hil $(PY) -m pytest hil_tests -m "not vcan" --basetemp=build/hil-sessions \
 		-o tmp_path_retention_policy=failed \
 		|| { echo "make hil: failing tests keep their sessions in build/hil-sessions"; exit 1; }

@@ -190,6 +190,10 @@ def build_parser() -> argparse.ArgumentParser:
     _sim_module("raess.console.cli").add_arguments(console)
     console.set_defaults(func=_sim_module("raess.console.cli").run)
 
+    soak = sub.add_parser("soak", help="the whole simulated OR, round after round: stops, heartbeat gaps, cycles")
+    _sim_module("raess.soak").add_arguments(soak)
+    soak.set_defaults(func=_sim_module("raess.soak").run)
+
     bench = sub.add_parser("bench", help="benchmarks with ratios against baselines (make bench)")
     bench.add_argument("names", nargs="*", help="which benchmarks (default: all)")
     bench.set_defaults(func=cmd_bench)
