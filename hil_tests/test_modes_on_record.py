@@ -16,6 +16,9 @@ are built from ``config/raess.toml`` (:class:`world_record.Allowances`).
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import time
 from collections.abc import Iterator
 
@@ -161,3 +164,38 @@ def test_firmware_stop_safeguard_stops_the_ur5_and_it_stays_stopped(
     at_rest = (rec.robot_t >= r_stop + rec.safeguard_stop_time() + 2 * al.cycle_s) & (rec.robot_t <= r_end)
     v = float(rec.speed_mm_s(at_rest).max())
     assert v < AT_REST_MM_S, f"TCP at {v:.2f} mm/s during the safeguard stop"
+
+
+def _freeze(pids: list[int], seconds: float, stagger_s: float = 0.003) -> None:
+    """SIGSTOP the processes, then SIGCONT them in the order given, ``stagger_s`` apart."""
+    for pid in pids:
+        os.kill(pid, signal.SIGSTOP)
+    try:
+        time.sleep(seconds)
+    finally:
+        for pid in pids:
+            os.kill(pid, signal.SIGCONT)
+            time.sleep(stagger_s)
+
+
+@pytest.mark.timeout(60, func_only=True)
+def test_a_machine_stall_drops_no_permit_a_stalled_firmware_does(orr: OperatingRoom) -> None:
+    """The firmware's outputs are judged on the world's clock: world and firmware frozen together for 60 ms
+    (a machine stall: nothing moved meanwhile), the world woken 3 ms before the firmware (as a stalled
+    machine's timers may wake them), keep the permit -- judged on the machine's clock, the world's first
+    cycle found the outputs 60 ms old; the firmware frozen alone for 60 ms while the world runs is a dead
+    firmware, and the permit drops."""
+    ep = json.loads((orr.run_dir / "endpoints.json").read_text())
+    world_pid, fw_pid = int(ep["world_pid"]), int(ep["firmware"]["pid"])
+    orr.start_following()
+    time.sleep(1.0)
+    t0 = orr.world_t()
+    _freeze([world_pid, fw_pid], 0.06)
+    time.sleep(0.5)
+    drops = [e for e in orr.record().events("permit", after=t0) if e["value"] is False]
+    assert not drops, f"a stall of world and firmware together dropped the permit: {drops}"
+    t1 = orr.world_t()
+    _freeze([fw_pid], 0.06)
+    time.sleep(0.5)
+    drops = [e for e in orr.record().events("permit", after=t1) if e["value"] is False]
+    assert drops and "stale" in drops[0].get("why", ""), f"a firmware frozen alone kept the permit: {drops}"

@@ -129,9 +129,15 @@ class WorldProcess:
             tracker_ep = {"model": "vicra", "pty": self.tracker.slave_name, "link": str(self.run_dir / "ndi.pty")}
         tracker_ep["frame0_monotonic"] = ndi.start_time + ndi.time_of_frame(0)  # frame N: + N / frame_rate_hz
         self._started.append(self.tracker)
+        # the firmware's outputs are judged stale on the world's own clock, which stands still when this
+        # process is stalled: a stall of the whole machine (a VM descheduled, measured here as 25-40 ms with
+        # the firmware's clock and the host's loop stalled at the same instant) freezes firmware and world
+        # together and is no dead firmware; a firmware stalled alone still goes stale while the world runs
+        self._world_t = 0.0
         self.simio = SimIoServer(
-            socket_path(self.run_dir / "sim-io.sock"), permit_timeout_s=cfg["sim_io"]["permit_timeout_ms"] / 1000
-        )
+            socket_path(self.run_dir / "sim-io.sock"), permit_timeout_s=cfg["sim_io"]["permit_timeout_ms"] / 1000,
+            clock=lambda: self._world_t,
+        )  # fmt: skip
         can = wc.firmware_bus.removeprefix("can:") if wc.firmware_bus.startswith("can:") else None
         self.fw = FirmwareProcess(
             self.run_dir, pty=can is None, can=can, sim_io=self.simio.path, lockstep=wc.lockstep,
@@ -203,6 +209,7 @@ class WorldProcess:
                 tick += 1
                 deadline = t0 + tick * 0.001
                 t = tick * 0.001
+                self._world_t = t
                 inputs = self.world.step(t, np.asarray(self.ur5.tcp_pose()), robot_t=self.ur5.ctrl.t)
                 try:
                     self.simio.send_inputs(inputs)
