@@ -102,6 +102,8 @@ class World:
         self.event("pedal_chatter", which=which, seconds=seconds, max_gap_ms=max_gap_ms)
 
     def set_extra_force(self, newtons: list[float] | None) -> None:
+        if newtons is not None and (np.shape(newtons) != (3,) or not np.all(np.isfinite(np.asarray(newtons, float)))):
+            raise ValueError(f"force: newtons must be three finite numbers (x, y, z) or null, got {newtons!r}")
         with self._lock:
             self.extra_force_n = None if newtons is None else np.asarray(newtons, float).reshape(3)
         self.event("extra_force", newtons=newtons)
@@ -113,7 +115,7 @@ class World:
 
     def jump(self, tool: str, mm: list[float], seconds: float) -> None:
         """Fault injection: the tracker reports ``tool`` displaced by ``mm`` (camera-independent, world frame)
-        for ``seconds`` -- a reflection or a marker swap, not a real motion (issue 7: tracker outlier jump)."""
+        for ``seconds`` -- a reflection or a marker swap, not a real motion (the tracker outlier fault)."""
         offset = np.asarray(mm, float).reshape(3)
         with self._lock:
             self.outlier = (tool, offset, self.t + float(seconds))
@@ -129,7 +131,7 @@ class World:
 
     def point_at(self, mm: list[float] | None, seconds: float = 0.6) -> None:
         """The simulated surgeon puts the tracked instrument's tip on a world point (e.g. a CT fiducial) and
-        holds it there, with a light tremor; None: back to the idle hand (issue 7, CT registration)."""
+        holds it there, with a light tremor; None: back to the idle hand (the CT registration's touches)."""
         with self._lock:
             if mm is None:
                 self.hand = SCENARIOS["idle"](self.scene.nostril_mm, self.scene.nasal_axis, self.options.seed)
