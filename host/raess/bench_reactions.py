@@ -1,10 +1,12 @@
-"""End-to-end reaction times of issue 7 ("Budgets", in ``make bench``), on the world's own record.
+"""End-to-end stop reaction times (in ``make bench``), on the world's own record.
 
 The simulated OR of the mode tests (:mod:`raess.scenarios.operating_room`: world, native firmware, the host in
 its own process), following the ``wander`` hand; each fault injected several times (``RAESS_BENCH_QUICK=1``:
 twice) and timed on one clock (world events and the host's bus log both carry the machine's monotonic time):
 
-* force >= eps_H -> the firmware's STOP frame (host bus log) -> run permit low (world) -> robot at rest;
+* force >= eps_H -> the firmware's STOP frame (host bus log) -> the loop's STOP decision (its record,
+  ``commands.jsonl``) -> run permit low (world) -> robot at rest (``RAESS_BENCH_QUICK=1``: 3 injections;
+  the full run 50);
 * tracker loss (instrument marker hidden) -> robot at rest;
 * firmware killed -> run permit low (sim-I/O stale) -> robot at rest;
 * host killed -> the firmware's HOST_LOST (permit low) -> robot at rest.
@@ -54,6 +56,20 @@ def _stop_frame_mono(session: Path, after_mono: float) -> float:
     return float("inf")
 
 
+def _stop_decision_mono(session: Path, after_mono: float) -> float:
+    """Monotonic time of the loop's first STOPPED decision after ``after_mono`` (its record's clock)."""
+    for line in (session / "commands.jsonl").read_text().splitlines():
+        if '"STOPPED"' not in line:
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if rec.get("event") == "mode" and rec["t"] > after_mono:
+            return float(rec["t"])
+    return float("inf")
+
+
 def _permit_low_mono(rec, after_mono: float) -> float:
     for e in rec.world_events:
         if e.get("kind") == "permit" and e["value"] is False and float(e.get("mono", -1)) > after_mono:
@@ -77,6 +93,7 @@ def _trial(orr, inject, permit: bool, frame: bool) -> dict[str, float]:
         out["permit"] = (_permit_low_mono(rec, t0) - t0) * 1000.0
     if frame:
         out["frame"] = (_stop_frame_mono(orr.session, t0) - t0) * 1000.0
+        out["decision"] = (_stop_decision_mono(orr.session, t0) - t0) * 1000.0
     return out
 
 
@@ -109,8 +126,8 @@ def _line(name: str, values: list[float], baseline_ms: float, baseline: str) -> 
     v = np.asarray([x for x in values if np.isfinite(x)])
     if not len(v):
         return f"{name:44s} not measured ({len(values)} trials)"
-    p50 = float(np.median(v))
-    return (f"{name:44s} p50 {p50:7.1f} ms  max {v.max():7.1f} ms  (n={len(v)})  "
+    p50, p99 = (float(x) for x in np.percentile(v, [50, 99]))
+    return (f"{name:44s} p50 {p50:7.1f} ms  p99 {p99:7.1f} ms  max {v.max():7.1f} ms  (n={len(v)})  "
             f"{p50 / baseline_ms:5.2f}x {baseline}")  # fmt: skip
 
 
@@ -118,10 +135,11 @@ def bench_reactions() -> list[str]:
     from raess.scenarios.operating_room import operating_room
 
     n = 2 if _quick() else 5
+    n_force = 3 if _quick() else 50
     res: dict[str, list[dict[str, float]]] = {"force": [], "tracker": [], "firmware": [], "host": []}
     with tempfile.TemporaryDirectory(prefix="raess-bench-reactions-") as tmp:
         with operating_room(Path(tmp) / "a", ROBOT_HOST) as orr:
-            for _ in range(n):
+            for _ in range(n_force):
                 res["force"].append(_trial(orr, lambda: _force(orr), permit=True, frame=True))
                 orr.clear_stops()
             for _ in range(n):
@@ -136,6 +154,7 @@ def bench_reactions() -> list[str]:
     ur, wd = (UR_BRAKING_START_MS, "UR braking start 24 ms"), (WATCHDOG_MS, "watchdog 30 ms")
     return [
         _line("force >= eps_H -> STOP frame (host rx)", col("force", "frame"), *wd),
+        _line("force >= eps_H -> the loop's STOP decision", col("force", "decision"), *wd),
         _line("force >= eps_H -> run permit low", col("force", "permit"), *ur),
         _line("force >= eps_H -> robot at rest", col("force", "rest"), *ur),
         _line("tracker loss -> robot at rest", col("tracker", "rest"), *ur),
