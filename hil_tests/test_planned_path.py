@@ -1,4 +1,4 @@
-"""Planned-path execution end to end (issue 7; paper 2's C->D stage): `raess plan` on the synthetic nasal CT,
+"""Planned-path execution end to end (paper 2's C->D stage): `raess plan` on the synthetic nasal CT,
 the world's phantom built from the same CT, the CT registered by fiducials, the path loaded over the
 operator socket and executed under the dead-man pedal. Checked on the world's own record (the UR5's
 ur5_truth.csv), not on what the host believes."""

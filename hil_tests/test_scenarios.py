@@ -21,8 +21,10 @@ def test_tracking_quick_reports_table4_and_the_robot_really_followed(tmp_path: P
     assert summary["registration"]["fre_mm"] < 1.0
     stats = summary["tracking_error_mm"]
     assert set(stats) == {"x", "y", "z"} and all(set(s) == {"max", "min", "mean", "mse"} for s in stats.values())
-    # the robot followed: errors stay near the paper's (1.6 / 2.1 / 0.8 mm means), far below standing still
-    assert all(stats[a]["mean"] < 3.0 for a in "xyz"), stats
+    assert summary["validity"]["valid"], summary["validity"]
+    # the robot followed: the quick run's mean error below 1 mm per axis (the aim of a full run is 0.5 mm; the
+    # paper's means are 1.6 / 2.1 / 0.8 mm)
+    assert all(stats[a]["mean"] < 1.0 for a in "xyz"), stats
     session = Path(summary["session"])
     commands = (session / "commands.jsonl").read_text().splitlines()
     assert sum('"servoL"' in c for c in commands) > 500
@@ -36,6 +38,7 @@ def test_fixture_orientation_quick_holds_phi_within_theta_and_the_angular_speed_
     out = run_scenario_prepared("fixture-orientation", tmp_path / "report", quick=True,
                        session_root=str(tmp_path / "sessions"), robot_host="127.0.0.82")  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
+    assert s["validity"]["valid"], s["validity"]
     theta_k2 = s["theta_deg"] * s["k2"]
     assert s["max_phi_deg"] > s["theta_deg"] * s["k1"], s  # the scope really turned into the buffer layer
     assert s["max_phi_deg"] <= theta_k2 + PHI_TOLERANCE_DEG, s  # ... and no further than the outer layer
@@ -60,6 +63,7 @@ def test_a_target_far_outside_the_fixture_is_followed_only_to_its_outer_layer(
     out = run_scenario_prepared("fixture-position", tmp_path / "report", quick=True,
                        session_root=str(tmp_path / "sessions"), robot_host="127.0.0.63")  # fmt: skip
     s = json.loads((out / "summary.json").read_text())
+    assert s["validity"]["valid"], s["validity"]
     ok = s["samples"] > 0 and s["max_k"] is not None and s["max_k"] <= s["k2"] + K2_OVERSHOOT
     catalogue.add("target leaving the fixture (30 mm beyond R(z), Fig. 9)", "slowed across the buffer; held at k <= k2",
                   None, None, ok, f"max k {s['max_k']:.3f} (k2 {s['k2']})")  # fmt: skip

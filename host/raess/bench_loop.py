@@ -1,4 +1,4 @@
-"""Loop budgets of issue 5 ("Budgets", in ``make bench``), measured on the whole simulated OR.
+"""The control loop's budgets (``docs/control-loop.md``; in ``make bench``), measured on the whole simulated OR.
 
 The real world (``raess sim all``: UR5 over RTDE, NDI tracker over the Combined API, native firmware), the
 real tracker client and ur-rtde, and the host prepared as for a scenario (power-on stop cleared, hand-eye
@@ -35,7 +35,7 @@ from raess.config import Config, load_config, validate
 
 ROBOT_HOSTS = {"5.11": "127.0.0.71", "3.15": "127.0.0.72"}  # ur-rtde fixes ports: one loopback address each
 TRACKING_HOST = "127.0.0.73"
-AIM_MM = 0.5  # issue 5: a mean below 0.5 mm per axis
+AIM_MM = 0.5  # the tracking aim: a mean below 0.5 mm per axis
 
 
 def _quick() -> bool:
@@ -253,7 +253,7 @@ def loop_lines(r: LoopRun) -> list[str]:
 
 
 def bench_loop() -> list[str]:
-    """Loop compute, deadline misses and tracker-frame latency at 500 Hz and 125 Hz (issue 5 "Budgets")."""
+    """Loop compute, deadline misses and tracker-frame latency at 500 Hz and 125 Hz."""
     seconds = 10.0 if _quick() else 60.0
     out: list[str] = []
     with tempfile.TemporaryDirectory(prefix="raess-bench-") as tmp:

@@ -4,6 +4,7 @@ run that never moved would read as a result (CI: fixture-position "samples 0" af
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -26,6 +27,7 @@ class Runtime:
 class Events:
     def __init__(self) -> None:
         self.events: list[tuple[str, dict[str, Any]]] = []
+        self.dir = Path("/nonexistent-session")  # no bus log: "no heartbeat recorded"
 
     def event(self, kind: str, **fields: Any) -> None:
         self.events.append((kind, fields))
@@ -34,7 +36,8 @@ class Events:
 def test_a_stop_latched_while_preparing_refuses_the_run_with_its_reason_and_records_it() -> None:
     rt, session, said = Runtime("STOPPED"), Events(), []
     with pytest.raises(
-        StoppedBeforeExecution, match=r"stopped before execution \(firmware stop: HOST_LOST, HOST_LOST\)"
+        StoppedBeforeExecution,
+        match=r"stopped before execution \(firmware stop: HOST_LOST, HOST_LOST; no heartbeat recorded\)",
     ):
         refuse_if_stopped(rt, session, said.append)  # type: ignore[arg-type]
     assert rt.ran, "the loop ran first: the firmware's state is read fresh"

@@ -22,7 +22,7 @@ from raess.fixtures import FixtureSet
 from raess.fixtures.factory import build_fixtures
 from raess.procedures.nostril import collect_rim, fit_nostril
 from raess.procedures.registration import register_tracker
-from raess.procedures.service import Service
+from raess.procedures.service import ProcedureError, Service
 from raess.runner import WorldHandle
 from raess.session import Session
 from raess.tracking.policy import FollowPolicy
@@ -52,7 +52,7 @@ SCENARIOS = {
     "tracking-in-fixture": Scenario(
         "tracking-in-fixture", "explore", 21.0, 8.0, "paper 1 Fig. 12: following inside the hyperboloid"
     ),
-    # planned-path execution (issue 7; raess.scenarios.planned_path runs it, duration set by the path)
+    # planned-path execution (raess.scenarios.planned_path runs it, duration set by the path)
     "planned-path": Scenario("planned-path", "idle", 0.0, 0.0, "paper 2 C->D: a planned path executed"),
 }
 
@@ -104,7 +104,12 @@ def prepare_host(
         runtime = HostRuntime(cfg, devices, session)
         runtime.preparation_pauses = pauses
         runtime.start()
-        bring_up(runtime, ctl, quick, log, hyperboloid, halt_on_stop)
+        try:
+            bring_up(runtime, ctl, quick, log, hyperboloid, halt_on_stop)
+        except ProcedureError as exc:
+            from raess.heartbeat import longest_gap_text
+
+            raise type(exc)(f"{exc}; {longest_gap_text(session.dir)}") from None
     except BaseException:
         if runtime is not None:
             runtime.close()
@@ -171,8 +176,8 @@ def _session_events(session: Session) -> list[dict[str, Any]]:
 
 
 class StoppedBeforeExecution(RuntimeError):
-    """The system stopped while the host prepared (on a shared, loaded machine a stalled process is a correct
-    HOST_LOST or safeguard stop). No stop is cleared on the operator's behalf, so the run ends, recorded."""
+    """The system stopped while the host prepared. No stop is cleared on the operator's behalf, so the run
+    ends, recorded, with the stop's reason and the longest heartbeat gap; it is never run again."""
 
 
 def refuse_if_stopped(runtime: HostRuntime, session: Session, log: Callable[[str], None]) -> None:
@@ -181,12 +186,15 @@ def refuse_if_stopped(runtime: HostRuntime, session: Session, log: Callable[[str
     runtime.run(0.1)
     if runtime.loop.mode.value != "STOPPED":
         return
+    from raess.heartbeat import longest_gap_text
+
     st = runtime.link.latest("SafetyState")
     reason = str(st.signals["Reason"]) if st else "NONE"
+    gap = longest_gap_text(session.dir)
     session.event("refused", before="execution", reason=reason, text=runtime.loop.reason)
-    log(f"the system stopped while preparing ({runtime.loop.reason}, {reason}): not executing")
+    log(f"the system stopped while preparing ({runtime.loop.reason}, {reason}; {gap}): not executing")
     raise StoppedBeforeExecution(
-        f"the system is stopped before execution ({runtime.loop.reason}, {reason}); not executing"
+        f"the system is stopped before execution ({runtime.loop.reason}, {reason}; {gap}); not executing"
     )
 
 
@@ -208,7 +216,7 @@ def _run_scenario(name: str, report_dir: Path | None, quick: bool, session_root:
         from raess.scenarios.registration import run_registration
 
         return run_registration(report_dir, quick, session_root)
-    if name == "planned-path":  # issue 7: planned-path execution
+    if name == "planned-path":  # planned-path execution: its own runner
         from raess.scenarios.planned_path import run_planned_path
 
         return run_planned_path(report_dir, quick, session_root, robot_host)
