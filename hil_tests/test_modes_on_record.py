@@ -119,7 +119,7 @@ def test_firmware_stop_safeguard_stops_the_ur5_and_it_stays_stopped(
     orr: OperatingRoom, cause: str, catalogue: Catalogue
 ) -> None:
     """Force >= eps_H, or an operator StopRequest: the firmware drops its run permit, the UR5 safeguard-stops
-    through it, and nothing clears the stop by itself (architecture note: no layer clears a stop) -- not
+    through it, and nothing clears the stop by itself (docs/architecture.md: no layer clears a stop) -- not
     when the force is gone, not with the pedal still held and the host running."""
     al = orr.allow
     orr.start_following()

@@ -13,7 +13,7 @@ find_package(Python 3.11 REQUIRED COMPONENTS Interpreter Development.Module)
 find_package(nanobind CONFIG REQUIRED)
 find_package(Eigen3 3.4 CONFIG REQUIRED)
 
-# NOMINSIZE: nanobind would otherwise build with -Os (an Eigen loop ran 4.4x slower, STACK.md)
+# NOMINSIZE: nanobind would otherwise build with -Os (an Eigen loop ran 4.4x slower with it)
 nanobind_add_module(_grid_search NOMINSIZE cpp/bindings.cpp)
 target_link_libraries(_grid_search PRIVATE Eigen3::Eigen)
 target_compile_options(_grid_search PRIVATE -Wall -Wextra)

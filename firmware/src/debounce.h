@@ -1,5 +1,6 @@
-/* Pedal debouncer, Bounce2 style "stable interval" (ANCHORS.md: Bounce2; Ganssle's bounce survey:
- * ~1.6 ms typical, 157 ms worst). Pure: the caller samples the pin (at 1 kHz) and passes the clock.
+/* Pedal debouncer, "stable interval" as in the Bounce2 Arduino library (bounce times from Ganssle,
+ * "A Guide to Debouncing": ~1.6 ms typical, 157 ms worst). Pure: the caller samples the pin (at 1 kHz)
+ * and passes the clock.
  *
  * A new level is accepted once the raw input has been the same on every sample for `interval` ms
  * (the first sample of the new level and a sample `interval` ms later, both at the new level, and none

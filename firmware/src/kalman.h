@@ -31,8 +31,9 @@
  *             (the model admits the jump), then updated, without adapting R from it. In Gaussian
  *             noise a run of 3 (N = 2) has probability ~2 (0.023)^3 = 2.4e-5 per sample.
  *   update    K = P- / S,  x += K y,  P = (1 - K) P-
- *   adapt     Sage-Husa (Sage & Husa 1969; ANCHORS.md) on the accepted samples, with the forgetting
- *             factor b as its window W = round(1 / (1 - b)):  n = min(n + 1, W),
+ *   adapt     Sage-Husa (Sage & Husa, "Adaptive filtering with unknown prior statistics", JACC
+ *             1969) on the accepted samples, with the forgetting factor b as its window
+ *             W = round(1 / (1 - b)):  n = min(n + 1, W),
  *             R = (1 - 1/n) R + (1/n) (y^2 - P-) = R + (y^2 - S) / n,  R = max(R, R_min):
  *             the sample mean of the first W updates since the (re)start, then exponential forgetting
  *             with factor 1 - 1/W. The relative noise of the estimate is ~sqrt(2/n), then ~sqrt(1/W):

@@ -3,7 +3,7 @@
 ``open_bus(spec)`` turns a spec into a python-can Bus:
 
 * ``slcan:/dev/pts/N?baud=500000&bitrate=500000`` -- SLCAN on a serial line or pty (``baud`` is the serial
-  baud rate, ``bitrate`` the CAN bitrate announced with ``S6``; see PROTOCOLS.md);
+  baud rate, ``bitrate`` the CAN bitrate announced with ``S6``; see docs/protocols.md, SLCAN);
 * ``socketcan:vcan0`` -- Linux SocketCAN (``?ids=0x10,0x100`` filters in the kernel);
 * ``virtual:name`` -- python-can's in-process virtual bus (tests).
 

@@ -1,4 +1,4 @@
-"""Freshness from the sender's clock, not from receive time (architecture note, "Freshness").
+"""Freshness from the sender's clock, not from receive time (docs/architecture.md, "Freshness").
 
 A pty or a USB-serial adapter buffers: a frame read now may have been sent long ago. Frames that carry the
 sender's uptime (``SafetyState.UptimeMs``, ``FwStatus.UptimeMs``, ``HostHeartbeat.HostUptimeMs``) let the

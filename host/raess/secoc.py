@@ -4,8 +4,8 @@ The commands that change safety behaviour (ConfigCmd, ModeCmd, ProfileCmd, StopC
 followed by their auth frame (ID + 1, layout fixed in ``protocol/raess.dbc``): DataCounter, the low 16
 bits of a 32-bit freshness value, and a 32-bit MAC. The MAC is SipHash-2-4 under a 128-bit per-device
 key, truncated to its low 32 bits, over DataID (2 bytes LE) || the 8 payload bytes || the full freshness
-(4 bytes LE). SipHash comes from PyPI ``siphash24`` (the C side is our own, checked against it by the
-shared vectors in ``protocol/vectors/secoc.json``).
+(4 bytes LE). SipHash comes from PyPI ``siphash24`` (the C side is our own, checked against it and against
+the SipHash paper's reference vector by ``firmware/tests/py/test_secoc_core.py``).
 
 Freshness: the firmware accepts only values above the last one it accepted (its floor, persisted across
 resets and published in AuthStatus), so the host sends ``max(own counter, floor) + 1``.

@@ -2,7 +2,7 @@
 
 ``sessions/<UTC time>/bus.log`` is a candump log written by python-can's ``CanutilsLogWriter``;
 ``events.jsonl`` holds one JSON object per line. Both are line-buffered, so a crash loses at most the
-line being written (architecture note, "Data that must never be lost").
+line being written (docs/architecture.md, "Data that must never be lost").
 """
 
 from __future__ import annotations

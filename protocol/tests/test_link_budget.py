@@ -18,6 +18,6 @@ def test_budget_fits_with_margin_at_configured_baud() -> None:
 
 
 def test_115200_would_not_leave_the_margin() -> None:
-    # why the UNO link runs at 500000 baud (architecture note, timing budget)
+    # why the UNO link runs at 500000 baud (docs/architecture.md, timing budget)
     b = catalogue.link_budget(115200)
     assert b["fw_to_host_fps"] > 0.5 * b["capacity_fps"]

@@ -3,8 +3,8 @@
 #
 # With AF_CAN in the host kernel (and vcan0 present or creatable) CMD runs directly. Otherwise one
 # virtme-ng VM boots the newest Debian kernel in /boot over the host filesystem, brings up vcan0 and runs
-# CMD there (KVM first with a short boot timeout, then TCG). See /work/shared/design/PROTOCOLS.md,
-# "SocketCAN without kernel CAN".
+# CMD there (KVM first with a short boot timeout, then TCG). See docs/protocols.md,
+# "SocketCAN".
 #
 # CMD's stdout and stderr are streamed (merged) to stdout; with-vcan's own lines go to stderr.
 # Exit status: CMD's; 125 when vcan0 could not be provided (never a silent success, CI or not);

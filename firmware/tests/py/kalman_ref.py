@@ -13,7 +13,7 @@ x_k = x_{k-1} + w_k, z_k = x_k + v_k (F = H = 1), w ~ N(0, Q), v ~ N(0, R_k), wi
 * the innovation gate: a run = consecutive large innovations on the same side; an outlier is rejected
   (prediction only) unless it is the (N+1)-th or later of a run; that sample, inlier or outlier, is
   released: P- += y^2 and a normal update (no R adaptation);
-* Sage-Husa adaptation of R (Sage & Husa 1969; ANCHORS.md) on the accepted samples with the weight
+* Sage-Husa adaptation of R (Sage & Husa, JACC 1969) on the accepted samples with the weight
   d = 1/n, n = min(accepted updates since the (re)start, W), W = round(1 / (1 - b)) the window of the
   forgetting factor b: R = (1 - d) R + d (y^2 - H P- H^T), R >= R_min (the running mean of the first W
   updates, then exponential forgetting with factor 1 - 1/W);

@@ -1,4 +1,4 @@
-"""Pedal debouncer (src/debounce.c; Bounce2 stable interval, ANCHORS.md): no bounce shorter than the
+"""Pedal debouncer (src/debounce.c; the Bounce2 library's stable interval): no bounce shorter than the
 interval yields an event, bursts up to the literature's worst case (157 ms, Ganssle) give one event, and
 the millis() rollover changes nothing."""
 

@@ -2,7 +2,7 @@
 a process of its own, :mod:`raess.devices.robot_commands`).
 
 A stop is known from ``safety_status_bits``, read every cycle, never from return values: on a safeguard
-stop a real UR pauses the program while ur-rtde still returns True (PROTOCOLS.md). Freshness is judged
+stop a real UR pauses the program while ur-rtde still returns True (docs/protocols.md, UR RTDE). Freshness is judged
 from the controller's own ``timestamp`` (its clock), with the bus's sender-clock model.
 """
 
@@ -21,7 +21,7 @@ import numpy as np
 from raess.devices.robot_commands import CommandProcess, RobotCommandError, ur_rtde_control
 from raess.freshness import SenderClock
 
-# RTDE safety_status_bits (PROTOCOLS.md)
+# RTDE safety_status_bits (docs/protocols.md, UR RTDE)
 NORMAL, REDUCED, PROTECTIVE, RECOVERY, SAFEGUARD = 1 << 0, 1 << 1, 1 << 2, 1 << 3, 1 << 4
 SYSTEM_ESTOP, ROBOT_ESTOP, EMERGENCY, VIOLATION, FAULT, STOPPED_DUE_TO_SAFETY = (1 << b for b in range(5, 11))
 STOP_BITS = PROTECTIVE | SAFEGUARD | SYSTEM_ESTOP | ROBOT_ESTOP | EMERGENCY | VIOLATION | FAULT

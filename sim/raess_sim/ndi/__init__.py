@@ -1,5 +1,5 @@
 """Simulated NDI Polaris tracker (Vicra on a pty, Vega on TCP) speaking the Combined API subset that
-scikit-surgerynditracker / ndicapi use (PROTOCOLS.md, "NDI Combined API").
+scikit-surgerynditracker / ndicapi use (docs/protocols.md, "NDI Combined API").
 
 In-process use (the world)::
 

@@ -1,4 +1,4 @@
-"""CRC-16/ARC as the NDI Combined API uses it (PROTOCOLS.md, "NDI Combined API").
+"""CRC-16/ARC as the NDI Combined API uses it (docs/protocols.md, "NDI Combined API").
 
 Polynomial x^16 + x^15 + x^2 + 1 (0x8005, reflected 0xA001), initial value 0, no final XOR: the
 ``CalcCRC16`` routine of NDI's API guide that ndicapi copies. Check values: ``INIT:`` -> ``E3A5``,

@@ -3,7 +3,7 @@
 One :class:`NDISim` is the device (shared by every connection); a
 :class:`raess_sim.ndi.session.Session` is the Combined API state of one link to it.
 
-Timing (PROTOCOLS.md: Vicra poses at ~20 Hz, frame counter at 60 Hz): poses are measured at
+Timing (docs/protocols.md, NDI Combined API: Vicra poses at ~20 Hz, frame counter at 60 Hz): poses are measured at
 ``rate_hz`` ticks; the frame counter runs at ``frame_rate_hz``; a tick's measurement carries the frame
 number of its tick (``frame_start + floor(tick * frame_rate_hz / rate_hz)``, i.e. +3 per pose at 20/60
 Hz), and every BX/TX within one tick returns the same pose, noise included.

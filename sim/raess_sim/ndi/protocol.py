@@ -1,4 +1,4 @@
-"""Combined API command framing and parsing (PROTOCOLS.md, "NDI Combined API").
+"""Combined API command framing and parsing (docs/protocols.md, "NDI Combined API").
 
 A command is ``NAME`` + (``:`` params + 4 hex CRC16 | `` `` params | nothing) + CR. The name is the
 leading run of ``A-Z0-9`` (ndicapi's ``ndiCommandVA`` uses the same rule). Only the ``:`` form carries a

@@ -1,4 +1,4 @@
-"""BX (binary) and TX (text) tracking replies: encoders and decoders (PROTOCOLS.md, "NDI Combined API").
+"""BX (binary) and TX (text) tracking replies: encoders and decoders (docs/protocols.md, "NDI Combined API").
 
 BX: ``C4 A5``, u16le body length, u16le CRC16 of those 4 bytes, body, u16le CRC16 of the body. Body:
 u8 handle count; per handle u8 handle, u8 status (1 valid, 2 missing, 4 disabled); unless missing or
@@ -9,7 +9,7 @@ TX: 2 hex handle count; per handle ``HH`` + 51 characters (``+NNNNN`` x 4 quater
 ``+NNNNNN`` x 3 position x 0.01 mm, ``+NNNNN`` RMS error x 1e-4) or ``MISSING`` / ``DISABLED``, then
 8 hex port status, 8 hex frame number, LF; then 4 hex system status. The CRC and CR are added by
 :func:`raess_sim.ndi.crc.text_reply`. Positions are a sign and 6 digits (7 characters: ndicapi's
-``ndiGetTXTransform`` reads them at offsets 24/31/38; PROTOCOLS.md's ``+NNNNNNN`` has one N too many).
+``ndiGetTXTransform`` reads them at offsets 24/31/38).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Combined API state machine of one link to the simulated tracker (PROTOCOLS.md, "NDI Combined API").
+"""Combined API state machine of one link to the simulated tracker (docs/protocols.md, "NDI Combined API").
 
 Implements the subset scikit-surgerynditracker 1.0.6 / ndicapi 3.7.6 use (nditracker.py and
 ndicapi.cxx ``ndiSerialProbe``): INIT, RESET, GETINFO (``ERROR01``: like a Vicra without GETINFO,

@@ -2,13 +2,13 @@
 
 Each transport runs in its own thread; :meth:`stop` (or leaving the ``with`` block) closes everything.
 
-Pty (PROTOCOLS.md: "on a pty ``tcsendbreak`` is a no-op ...; keep the slave end open and raw"): the
-master is served; the slave is kept open so the link survives hosts opening and closing it, set raw,
-and optionally symlinked. The master runs in packet mode (TIOCPKT) so a host's ``tcflush`` on the slave
+Pty (docs/protocols.md, NDI Combined API: ``tcsendbreak`` is a no-op on a pty): the master is served;
+the slave is kept open so the link survives hosts opening and closing it, set raw, and optionally
+symlinked. The master runs in packet mode (TIOCPKT) so a host's ``tcflush`` on the slave
 (ndicapi flushes before every command) drops any half-received line. COMM's baud change is a no-op.
 One protocol session persists across host opens, as on a real serial device.
 
-TCP: binds loopback addresses only (ARCHITECTURE.md), one thread and one protocol session per
+TCP: binds loopback addresses only (docs/architecture.md), one thread and one protocol session per
 connection, at most ``max_clients`` at once; a vanished client only ends its own thread.
 """
 

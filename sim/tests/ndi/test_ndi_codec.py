@@ -1,4 +1,4 @@
-"""CRC16, command parser and BX/TX reply codecs (PROTOCOLS.md, "NDI Combined API")."""
+"""CRC16, command parser and BX/TX reply codecs (docs/protocols.md, "NDI Combined API")."""
 
 from __future__ import annotations
 
