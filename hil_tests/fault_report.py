@@ -1,4 +1,4 @@
-"""The fault catalogue's report (issue 7, HIL suite): each fault injected in the end-to-end suites, its
+"""The fault catalogue's report (HIL suite): each fault injected in the end-to-end suites, its
 expected safe reaction, and the reaction time measured on the world's own record, against its allowance.
 
 Tests add rows through the session fixture ``catalogue`` (hil_tests/conftest.py); at the end of the session

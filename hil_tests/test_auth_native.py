@@ -1,7 +1,7 @@
 """Authenticated commands against the real native firmware over its pty and over SocketCAN (vcan, in the VM
-where the kernel lacks it: the bus-level subset of the fault catalogue) (issue: operator console,
-authenticated commands): forged, unauthenticated and replayed commands are refused with a nack and
-counted, and the freshness floor survives a firmware restart on the same EEPROM file."""
+where the kernel lacks it: the bus-level subset of the fault catalogue): forged, unauthenticated and
+replayed commands are refused with a nack and counted, and the freshness floor survives a firmware restart
+on the same EEPROM file."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The bus-level subset of the fault catalogue (issue 7), over the SLCAN pty and over SocketCAN vcan (in the
+"""The bus-level subset of the fault catalogue, over the SLCAN pty and over SocketCAN vcan (in the
 VM where the kernel lacks it): garbage, bit-flipped and duplicated frames, the host killed and the firmware
 killed. The real native firmware runs free (its own clock) with the world's end of sim-I/O in this process,
 so the safe reaction is judged where it acts: the firmware's run-permit output (sim-io.md), as the world

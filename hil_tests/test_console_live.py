@@ -1,5 +1,5 @@
-"""The operator console on the live simulated OR (issue 7: "tested with Textual's headless test driver
-against a real ``raess sim all``: keys pressed, screen read, the robot's own record checked").
+"""The operator console on the live simulated OR, driven by Textual's headless test driver against a real
+``raess sim all``: keys pressed, the screen read, the robot's own record checked.
 
 The OR of the mode tests (world, native firmware, the real host in its own process); the console app runs
 headless on the host's operator socket. What the operator sees is read off the screen; what the robot did is

@@ -1,4 +1,4 @@
-"""The fault catalogue on the simulated OR (issue 7, HIL suite): faults that the mode tests do not inject,
+"""The fault catalogue on the simulated OR (HIL suite): faults that the mode tests do not inject,
 each with its expected safe reaction, checked and timed on the world's own record, and written to the
 catalogue report (hil_tests/fault_report.py). The OR is the mode tests' (hil_tests/operating_room.py); the
 destructive faults (robot protective stop, firmware killed) come last.
@@ -8,7 +8,7 @@ line would: garbage, bit flips, dropped bytes, a replayed command pair from the 
 a forged command with a valid E2E protection but no key.
 
 Random fault schedules (hypothesis; ``RAESS_FAULT_SCHEDULES`` examples, 3 by default) then check the
-invariants of the issue on the same record: no stop clears by itself, the slow zone holds V_S, every stop
+safety invariants on the same record: no stop clears by itself, the slow zone holds V_S, every stop
 brings the robot to rest within its deceleration time, and the session's bus log holds every frame.
 """
 

@@ -1,4 +1,4 @@
-"""Links lost mid-motion (issue 7 fault catalogue): the tracker's cable pulled, the robot's RTDE connection cut.
+"""Links lost mid-motion (the fault catalogue): the tracker's cable pulled, the robot's RTDE connection cut.
 
 Each runs on its own simulated OR (world, native firmware, host) while following the wander hand. The safe
 reaction is judged on the world's own record: the TCP at rest within the allowance, the host's mode and

@@ -1,4 +1,4 @@
-"""Mode logic on the simulated robot's own record (issue 5, "Tests", last bullet; paper 1 Fig. 6 and Fig. 10).
+"""Mode logic on the simulated robot's own record (paper 1 Fig. 6 and Fig. 10).
 
 One simulated OR for the module: the world (UR5 over RTDE, NDI tracker, pedals, tissue, IMU), the native
 firmware, and the host in its own process (``raess.host_process --no-hyperboloid``: the real host -- clears

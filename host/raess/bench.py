@@ -174,9 +174,9 @@ BENCHES: dict[str, Callable[[], list[str]]] = {
     "codec": bench_codec,
     "config-rtt": bench_config_rtt,
     "rtde": bench_rtde,
-    "cycle": bench_cycle,  # issue 5: the loop's own compute, without the OR around it (raess.bench_cycle)
-    "loop": bench_loop,  # issue 5 "Budgets" (raess.bench_loop)
-    "reactions": bench_reactions,  # issue 7 "Budgets" (raess.bench_reactions)
+    "cycle": bench_cycle,  # the loop's own compute, without the OR around it (raess.bench_cycle)
+    "loop": bench_loop,  # the loop's budgets, docs/control-loop.md (raess.bench_loop)
+    "reactions": bench_reactions,  # end-to-end stop reaction times (raess.bench_reactions)
     "tracking-error": bench_tracking_error,
 }
 

@@ -1,4 +1,4 @@
-"""The control loop's cycle compute on its own (issue 5 "Budgets"): no world, no scheduler, no other process.
+"""The control loop's cycle compute on its own: no world, no scheduler, no other process.
 
 ``raess bench loop`` measures the cycle on the whole simulated OR, where two cores are shared with the
 world, the firmware and the tracker client: its numbers mix the cycle's own cost with preemption and cache

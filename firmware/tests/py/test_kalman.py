@@ -1,7 +1,6 @@
 """The firmware's adaptive IMU filter (src/kalman.c, paper 1 Sec. III.B, Fig. 5) against filterpy and
 against the filterpy-based reference of the same algorithm (kalman_ref.py), and its five required
-behaviours (firmware issue, item 1), each for every seed tested (readings: docs/paper-notes.md, "Kalman
-criteria readings").
+behaviours, each for every seed tested (readings: docs/paper-notes.md, "Kalman criteria readings").
 
 Vectors are generated here from fixed seeds rather than committed: the inputs are a pure function of the
 seed and the expected outputs come from filterpy at test time, so they can never be stale.

@@ -125,7 +125,7 @@ class ControlLoop:
     _next_stop_request: float = 0.0
     _engaged: MotionSource | None = None  # the source the loop last (re)engaged
     _tracker_error: str | None = None
-    _tracker_frame: int | None = None  # the newest tracker frame in the estimate (issue 5: frame -> servoL latency)
+    _tracker_frame: int | None = None  # the newest tracker frame in the estimate (for the frame -> servoL latency)
     _last_mode: Mode | None = None
     _ref_mm: np.ndarray | None = None  # the commanded reference the servo follows (integrated velocity)
     _ref_rot: np.ndarray | None = None  # the commanded orientation (integrated angular velocity), when commanded

@@ -1,4 +1,4 @@
-"""The operator's ``load_path`` / ``unload_path`` on the host (issue 7, planned-path execution).
+"""The operator's ``load_path`` / ``unload_path`` on the host (planned-path execution).
 
 A request starts :func:`raess.procedures.planned_path.prepare_path` in a child process at normal priority
 (reading the CT and computing its clearance takes seconds; in a thread of the host its numpy/scipy work

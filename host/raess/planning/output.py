@@ -1,4 +1,4 @@
-"""The planned path as files (issue step 6): JSON (everything) and CSV (one row per path point), in CT
+"""The planned path as files (the planner's output step): JSON (everything) and CSV (one row per path point), in CT
 millimetres and voxel indices (x, y, z), with the clearance along it, and in robot coordinates when a
 CT -> robot transform is given."""
 

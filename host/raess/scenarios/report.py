@@ -165,7 +165,7 @@ def _make_report(session: Path, out: Path) -> dict[str, Any]:
         from raess.scenarios.fixture_position import make_fixture_position_report
 
         return make_fixture_position_report(session, out)
-    if scenario.get("name") == "planned-path":  # issue 7: planned-path execution
+    if scenario.get("name") == "planned-path":  # planned-path execution
         from raess.scenarios.planned_path import make_planned_path_report
 
         return make_planned_path_report(session, out)

@@ -1,6 +1,6 @@
-"""The simulated world's own record, read back for the mode and fault tests and the reaction benchmark (issue 5,
-"Tests": mode logic on the simulated robot's own record), and the stop allowances they grant, each built from
-the configuration.
+"""The simulated world's own record, read back for the mode and fault tests and the reaction benchmark (mode
+logic judged on the simulated robot's own record), and the stop allowances they grant, each built from the
+configuration.
 
 What is read: ``robot/ur5_truth.csv`` (one row per controller cycle: controller time, joint positions and
 velocities, safety bits), ``robot/ur5_events.jsonl`` (safeguard stop / release), ``world.csv`` (the world's
