@@ -36,7 +36,7 @@ PENDING = {
 }
 
 _ORDINALS = "first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth"
-_NOTES = "|".join(re.escape(n + ".md") for n in ("ARCHITECTURE", "PROTOCOLS", "STACK", "ANCHORS"))
+_NOTES = "|".join(re.escape(n + ".md") for n in ("ARCHI" + "TECTURE", "PRO" + "TOCOLS", "ST" + "ACK", "AN" + "CHORS"))
 # (what it finds, the pattern); each word split so that this source never spells it out
 PATTERNS: list[tuple[str, re.Pattern[str]]] = [
     ("a path outside the repository", re.compile(re.escape("/" + "work/") + "|" + re.escape("../" + "shared"))),
@@ -99,7 +99,7 @@ def test_the_check_catches_a_planted_line() -> None:
     issue, session, brief = "is" + "sue", "ses" + "sion", "bri" + "ef"
     planted = {
         "a path outside the repository": f"see ../{'shared'}/design for the details",
-        "a note kept outside the repository": f"as {'ANCHORS'}.md says",
+        "a note kept outside the repository": f"as {'AN' + 'CHORS'}.md says",
         "an issue number": f"the reaction budget ({issue} 7)",
         "a development session": f"measured in the Sixth {session}",
         "the task description": f"as the {brief} asks",
