@@ -24,17 +24,6 @@ pytestmark = pytest.mark.timeout(60)
 
 ROOT = Path(__file__).resolve().parents[2]
 
-# Offenders that another change is rewording: each is skipped by the check, and must still offend, so that
-# the set cannot go stale. Remove a path from here once its wording is fixed.
-PENDING = {
-    "README.md",
-    "hil_tests/test_planned_path.py",
-    "host/raess/bench_loop.py",
-    "host/raess/bench_reactions.py",
-    "host/raess/scenarios/runner.py",
-    "sim/raess_sim/world/world.py",
-}
-
 _ORDINALS = "first|second|third|fourth|fifth|sixth|seventh|eighth|ninth|tenth"
 _NOTES = "|".join(re.escape(n + ".md") for n in ("ARCHI" + "TECTURE", "PRO" + "TOCOLS", "ST" + "ACK", "AN" + "CHORS"))
 # (what it finds, the pattern); each word split so that this source never spells it out
@@ -80,19 +69,8 @@ def test_no_tracked_file_points_outside_the_repository_or_tells_its_history() ->
     files = tracked_text_files()
     assert "README.md" in files
     assert not offences(Path(__file__).read_text()), "the check's own source must not match its patterns"
-    report = [
-        f"{rel}:{no}: {what}: {line}"
-        for rel, text in sorted(files.items())
-        if rel not in PENDING
-        for no, what, line in offences(text)
-    ]
+    report = [f"{rel}:{no}: {what}: {line}" for rel, text in sorted(files.items()) for no, what, line in offences(text)]
     assert not report, "say the reason or name docs/ instead:\n" + "\n".join(report)
-
-
-def test_every_pending_file_still_offends() -> None:
-    files = tracked_text_files()
-    clean = sorted(rel for rel in PENDING if not offences(files.get(rel, "")))
-    assert not clean, f"no longer offending (or gone): remove from PENDING: {clean}"
 
 
 def test_the_check_catches_a_planted_line() -> None:
