@@ -112,6 +112,10 @@ class FakeFirmware:
     def stop(self, reason: str) -> None:
         self.state, self.reason, self.permit, self.latched = "STOP", reason, 0, 1
 
+    def clear(self) -> None:
+        """What the operator's accepted clear does."""
+        self.state, self.reason, self.permit, self.latched = "NORMAL", "NONE", 1, 0
+
     def commands(self, name: str) -> list[dict[str, Any]]:
         return [r.signals for r in self.received if getattr(r, "name", None) == name]
 
@@ -142,6 +146,20 @@ class SteppedRuntime(HostRuntime):
             self._run_calls()
             self.loop.cycle()
             self.after_cycle()
+
+
+def script(rt: SteppedRuntime, actions: dict[int, Any]) -> dict[str, int]:
+    """Run ``actions[n]()`` before the n-th cycle from now (a test's scripted firmware or surgeon); returns
+    the cycle count, updated as the runtime runs."""
+    ticks = {"n": 0}
+
+    def on_cycle(_rt: SteppedRuntime) -> None:
+        ticks["n"] += 1
+        if (act := actions.get(ticks["n"])) is not None:
+            act()
+
+    rt.on_cycle = on_cycle
+    return ticks
 
 
 def stepped_runtime(tmp: Path, robot_stops_on_permit: bool = True) -> SteppedRuntime:

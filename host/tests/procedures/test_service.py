@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from loop_rig import SteppedRuntime, stepped_runtime
+from loop_rig import SteppedRuntime, script, stepped_runtime
 from raess.control.modes import Status
 from raess.control.sources import WorkspaceError
 from raess.procedures.service import BringUpHalted, ProcedureError, Service
@@ -44,7 +44,7 @@ def test_the_power_on_clear_asks_for_power_on_only(rt) -> None:
 
     def firmware_clears(r: SteppedRuntime) -> None:
         if any(c["ClearReason"] == "POWER_ON" for c in fw.commands("StopClearReq")):
-            fw.state, fw.reason, fw.permit, fw.latched = "NORMAL", "NONE", 1, 0
+            fw.clear()
 
     rt.on_cycle = firmware_clears
     Service(rt).clear_power_on_stop()
@@ -68,14 +68,7 @@ def test_any_other_latched_stop_halts_bring_up_and_is_never_cleared(rt, latched:
 def test_without_halting_bring_up_waits_for_the_operator_then_goes_on(rt) -> None:
     fw = rt.firmware
     fw.stop("HOST_LOST")
-    ticks = {"n": 0}
-
-    def operator_clears_after_two_seconds(r: SteppedRuntime) -> None:
-        ticks["n"] += 1
-        if ticks["n"] == int(2.0 / r.loop.period):
-            fw.state, fw.reason, fw.permit, fw.latched = "NORMAL", "NONE", 1, 0
-
-    rt.on_cycle = operator_clears_after_two_seconds
+    ticks = script(rt, {int(2.0 / rt.loop.period): fw.clear})  # the operator clears after two seconds
     Service(rt, halt_on_stop=False).clear_power_on_stop()
     assert ticks["n"] >= int(2.0 / rt.loop.period)
     assert not fw.commands("StopClearReq")
@@ -106,14 +99,7 @@ def test_a_procedure_move_waits_for_the_left_pedal(rt) -> None:
     fw = rt.firmware
     fw.left = 0
     rt.run(0.1)
-    ticks = {"n": 0}
-
-    def press_after_one_second(r: SteppedRuntime) -> None:
-        ticks["n"] += 1
-        if ticks["n"] == int(1.0 / r.loop.period):
-            fw.left = 1
-
-    rt.on_cycle = press_after_one_second
+    script(rt, {int(1.0 / rt.loop.period): lambda: setattr(fw, "left", 1)})  # pressed after one second
     t0 = rt.clock.t
     Service(rt).move_to(goal(rt, 5.0))
     assert rt.robot.servo_t and min(rt.robot.servo_t) >= t0 + 1.0 - 1e-6  # nothing moved before the press
@@ -122,14 +108,7 @@ def test_a_procedure_move_waits_for_the_left_pedal(rt) -> None:
 def test_a_stop_during_a_move_ends_it_with_the_reason_and_sends_nothing_after(rt) -> None:
     fw = rt.firmware
     rt.run(0.1)
-    ticks = {"n": 0}
-
-    def force_stop_midway(r: SteppedRuntime) -> None:
-        ticks["n"] += 1
-        if ticks["n"] == 40:
-            fw.stop("FORCE_HIGH")
-
-    rt.on_cycle = force_stop_midway
+    script(rt, {40: lambda: fw.stop("FORCE_HIGH")})  # midway
     with pytest.raises(ProcedureError, match=r"firmware stop: FORCE_HIGH.*safeguard stop.*FORCE_HIGH"):
         Service(rt).move_to(goal(rt, 30.0))
     n = len(rt.robot.servo)
@@ -141,16 +120,7 @@ def test_a_stop_during_a_move_ends_it_with_the_reason_and_sends_nothing_after(rt
 def test_without_halting_a_stopped_move_resumes_after_the_operators_clear(rt) -> None:
     fw = rt.firmware
     rt.run(0.1)
-    ticks = {"n": 0}
-
-    def stop_then_clear(r: SteppedRuntime) -> None:
-        ticks["n"] += 1
-        if ticks["n"] == 40:
-            fw.stop("OPERATOR_STOP")
-        if ticks["n"] == 40 + int(1.5 / r.loop.period):
-            fw.state, fw.reason, fw.permit, fw.latched = "NORMAL", "NONE", 1, 0
-
-    rt.on_cycle = stop_then_clear
+    script(rt, {40: lambda: fw.stop("OPERATOR_STOP"), 40 + int(1.5 / rt.loop.period): fw.clear})
     g = goal(rt, 30.0)
     Service(rt, halt_on_stop=False).move_to(g)
     assert np.linalg.norm(rt.robot.tcp[:3] * 1000.0 - g[:3, 3]) < 0.01
