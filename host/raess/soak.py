@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from raess.heartbeat import recorded_gaps_ms
+from raess.scenarios.runner import HAND_AT_START_S
 
 SOAK_HOST = "127.0.0.81"  # ur-rtde fixes its ports: a loopback address of its own
 CONTROLLERS = {125: "3.15", 500: "5.11"}
@@ -84,7 +85,7 @@ def _exercise(runtime: Any, ctl: Any, until: float, result: RoundResult, log: An
     from raess.control.modes import Mode
 
     ctl.call("scenario", name="wander")
-    runtime.run(0.5)  # the hand at its trajectory's start before the pedal goes down (see scenarios.runner)
+    runtime.run(HAND_AT_START_S)  # the hand at its trajectory's start before the pedal goes down
     t0 = time.monotonic()
     while True:
         ctl.call("pedal", which="left", pressed=True)
@@ -132,7 +133,7 @@ def run_round(index: int, root: Path, controller: str, until: float | None, log:
         log(f"round {index}: bring-up in {result.bring_up_s:.1f} s")
         if until is None:
             ctl.call("scenario", name="wander")
-            runtime.run(0.5)
+            runtime.run(HAND_AT_START_S)
             ctl.call("pedal", which="left", pressed=True)
             runtime.run(2.0)
             ctl.call("pedal", which="left", pressed=False)

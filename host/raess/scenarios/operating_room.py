@@ -25,10 +25,10 @@ from raess.config import Config, load_config
 from raess.console.link import send_command
 from raess.control.operator_socket import OperatorClient
 from raess.runner import WorldHandle, stop_process
+from raess.scenarios.runner import HAND_AT_START_S
 from raess.scenarios.world_record import Allowances, WorldRecord
 
 HOST_READY_S = 150.0  # registration + nostril fit on a loaded 2-core machine
-HAND_AT_START_S = 0.5  # the tracker's and the estimate's frames to take the hand's jump to its start
 MOVING_MM_S = 2.0  # "following": the TCP reached at least this speed in the window
 
 

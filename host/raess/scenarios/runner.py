@@ -27,6 +27,8 @@ from raess.runner import WorldHandle
 from raess.session import Session
 from raess.tracking.policy import FollowPolicy
 
+HAND_AT_START_S = 0.5  # the tracker's and the estimate's frames to take the hand's jump to its start
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -183,7 +185,7 @@ class StoppedBeforeExecution(RuntimeError):
 def refuse_if_stopped(runtime: HostRuntime, session: Session, log: Callable[[str], None]) -> None:
     """A stop latched while preparing ends the run with its reason (a report of a run that never moved would
     read as a result); the session keeps it as a ``refused`` event."""
-    runtime.run(0.1)
+    runtime.run(0.3)
     if runtime.loop.mode.value != "STOPPED":
         return
     from raess.heartbeat import longest_gap_text
@@ -254,7 +256,8 @@ def _run_scenario(name: str, report_dir: Path | None, quick: bool, session_root:
         ctl.call("scenario", name=sc.hand)
         # the hand moves to where its trajectory starts before the surgeon steps on the pedal: engaging
         # while the instrument jumps puts the hover point behind a jump above eps_DH, and the robot rightly
-        # holds there (seen as a flaky 40 mm error in the quick tracking run)
+        # holds there (seen as a flaky 40 mm error in the quick tracking run, twice in CI with a 0.1 s wait)
+        runtime.run(HAND_AT_START_S)
         refuse_if_stopped(runtime, session, lambda m: print(f"[{name}] {m}", flush=True))
         ctl.call("pedal", which="left", pressed=True)
         runtime.run(duration)
