@@ -236,6 +236,9 @@ class WorldProcess:
                 time.sleep(max(delay, 0.0002))
                 if delay < -0.1:
                     t0 += -delay  # fell far behind (machine busy): slip rather than race
+                    # recorded: the robot's clock slips with the world's, and a host judging freshness on the
+                    # controller's clock then reads its states as old until it has learnt the new offset
+                    self.world.event("world_slip", behind_ms=round(-delay * 1000.0, 1))
         finally:
             self.shutdown()
         return 0

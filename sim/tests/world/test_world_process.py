@@ -157,6 +157,9 @@ def test_a_stalled_world_keeps_every_controller_cycle_in_the_record_and_one_cloc
     assert lag.min() >= -1e-6 and lag.max() < dt + 1e-6, (
         f"the world's clock minus the robot's: {lag.min():.3f} to {lag.max():.3f} s"
     )
+    events = [json.loads(x) for x in (run_dir / "world_events.jsonl").read_text().splitlines() if x.strip()]
+    slips = [e for e in events if e["kind"] == "world_slip"]
+    assert slips and max(e["behind_ms"] for e in slips) >= 200.0, "the world's slip was not recorded"
 
 
 def test_stopping_the_world_stops_everything_it_started(world) -> None:
